@@ -1,0 +1,67 @@
+"""Spur gear mesh between the bull gear and a pinion (paper Eqs. 29-32).
+
+Geometry: the pinion centre lies at angle psi around the bull-gear centre (centre-line unit vector e_c). The bull gear
+drives and spins +z, so the tooth force on the pinion acts along the line of action
+n = cos(phi) t + sin(phi) e_c, t = z x e_c (tangential push plus the separating component). The mesh compression is
+delta = n . (u_B - u_P) + r_bB theta_B + r_bP theta_P (r_b = base radius = pitch radius cos phi), which vanishes for a
+rigid rotation theta_P = -(r_B / r_P) theta_B. Force on the pinion F n, on the bull gear -F n, F = k delta + c delta'.
+"""
+
+import math
+
+import numpy as np
+
+from .errors import FaultError
+
+
+def mesh_stiffness_N_m(params, width_bull_pct: float, width_pinion_pct: float) -> float:
+    """Mesh stiffness from the paper's tooth-width laws (Eqs. 48-49), tooth compliances in series.
+
+    k_B = 0.6817 w_B - 39.204 MN/m and k_P = 0.2224 w_P + 6.8469 MN/m; k = k_B k_P / (k_B + k_P) because the tooth
+    pair deflections add (paper Eq. 29 sums the deflections).
+    """
+    kb = tooth_stiffness_N_m(params, "bull_gear", width_bull_pct)
+    kp = tooth_stiffness_N_m(params, "pinion", width_pinion_pct)
+    return kb * kp / (kb + kp)
+
+
+def min_width_pct(params, gear: str) -> float:
+    """Smallest tooth width (%) for which the paper's linear law still gives a positive stiffness."""
+    slope, icpt = _law(params, gear)
+    return max(0.0, -icpt / slope)
+
+
+def tooth_stiffness_N_m(params, gear: str, width_pct: float) -> float:
+    slope, icpt = _law(params, gear)
+    k = slope * width_pct + icpt
+    if not (0.0 < width_pct <= 100.0) or k <= 0.0:
+        lo = min_width_pct(params, gear)
+        raise FaultError(
+            f"tooth_width of the {gear} = {width_pct:g} % is out of range; allowed ({lo:.4g}, 100] % "
+            f"(0 < w <= 100 and the paper's law k = {slope / 1e6:g} w {icpt / 1e6:+g} MN/m must stay > 0)"
+        )
+    return k
+
+
+def _law(params, gear: str):
+    key = "bull_gear" if gear == "bull_gear" else "pinion"
+    return params[f"gears.{key}_stiffness_slope_N_m_pct"], params[f"gears.{key}_stiffness_intercept_N_m"]
+
+
+class GearMesh:
+    """Mesh element on DOFs (x_B, y_B, theta_B, x_P, y_P, theta_P)."""
+
+    def __init__(self, dofs, stiffness_N_m, damping_N_s_m, pressure_angle_rad, position_rad, rb_bull_m, rb_pinion_m):
+        self.dofs = list(dofs)
+        self.k = stiffness_N_m
+        self.c = damping_N_s_m
+        ec = np.array([math.cos(position_rad), math.sin(position_rad)])
+        t = np.array([-ec[1], ec[0]])
+        self.n = math.cos(pressure_angle_rad) * t + math.sin(pressure_angle_rad) * ec
+        self.h = np.array([self.n[0], self.n[1], rb_bull_m, -self.n[0], -self.n[1], rb_pinion_m])
+
+    def stiffness(self) -> np.ndarray:
+        return self.k * np.outer(self.h, self.h)
+
+    def damping(self) -> np.ndarray:
+        return self.c * np.outer(self.h, self.h)

@@ -1,0 +1,284 @@
+"""Simulator: the compander stepped in blocks, with faults, sensors and noise."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dofs import DOF_NAMES, I_EXO, I_PI, I_Q, N_DOF, ROTATION_SENSE
+from .errors import ParameterError, UnstableModelError
+from .faults import FaultEvent, FaultRecord, FaultSpec, condition_from, fault_defaults, validate_fault
+from .gear_mesh import mesh_stiffness_N_m
+from .model import OperatingPoint, rigid_rotation
+from .motor import SpeedController
+from .operating import rest_state, steady_state
+from .params import INERTIAS, SHAFTS, load_parameters
+from .sensors import PROBE_CHANNELS, KeyphasorDetector, to_volts
+from .statespace import eigenvalues, input_matrix, output_matrix, system_matrix
+from .stepper import Discretization
+from .validate import in_range
+
+SPEED_CHANNELS = tuple(f"{i}_speed" for i in INERTIAS)
+MAX_FS_HZ = 1.0e6
+REBASE_RAD = 2.0 * math.pi * 1000.0
+
+
+@dataclass
+class Block:
+    """One block of samples. Arrays are (channels, n), rows in the simulator's channel order."""
+
+    first_index: int
+    t: np.ndarray
+    probes: np.ndarray
+    speeds: np.ndarray
+    keyphasor_pulse: np.ndarray
+    keyphasor_events: list
+
+    @property
+    def n(self) -> int:
+        return self.t.shape[0]
+
+
+class Simulator:
+    """Steps the 20-DOF compander at sample rate ``fs_hz``; see docs/contract.md for the API."""
+
+    probe_channels = PROBE_CHANNELS
+    speed_channels = SPEED_CHANNELS
+    keyphasor_shafts = SHAFTS
+
+    def __init__(self, params=None, fs_hz=25600.0, speed_setpoint_hz=None, start="steady", noise=None, seed=0,
+                 faults=(), probe_output="displacement", chunk=256):
+        self.params = params if params is not None else load_parameters()
+        self.fs_hz = in_range("fs_hz", fs_hz, 0.0, MAX_FS_HZ, lo_open=True)
+        if start not in ("steady", "rest"):
+            raise ParameterError(f"start = {start!r} is not allowed; allowed: steady, rest")
+        if probe_output not in ("displacement", "volts"):
+            raise ParameterError(f"probe_output = {probe_output!r} is not allowed; allowed: displacement, volts")
+        self.probe_output = probe_output
+        self.probe_unit = "m" if probe_output == "displacement" else "V"
+        self.seed = int(seed)
+        self._chunk = int(chunk)
+        self._controller = SpeedController.from_params(self.params)
+        self._tol = 0.0025 * self.params.rated_speed_rad_s()
+        self._c = np.vstack(output_matrix(self.params))
+        self._records, self._timeline, self._next_id = {}, [], 1
+        self._cond = condition_from([], self.params)
+        self._setpoint = self._checked_setpoint(
+            self.params["speed.rated_bull_gear_hz"] if speed_setpoint_hz is None else speed_setpoint_hz
+        )
+        self.sample_index = 0
+        for spec in faults:
+            self.inject(spec)
+        self._offset = np.zeros(N_DOF)
+        self._cache, self._disc, self._transient = {}, None, True
+        if start == "steady" and self._setpoint > 0.0:
+            self._x = steady_state(self.params, self._cond, self._setpoint)
+            self._op = OperatingPoint(self._setpoint, self._setpoint, 0)
+        else:
+            self._x = rest_state()
+            self._op = OperatingPoint(0.0, self._setpoint, self._controller.mode(self._setpoint, 0.0, 0.0))
+        kp = self.params
+        self._keyphasor = KeyphasorDetector(SHAFTS, kp["sensors.keyphasor_angle_rad"],
+                                            kp["sensors.keyphasor_pulse_width_rad"], self.fs_hz)
+        self._noise_config, self._noise = None, None
+        self.set_noise(noise)
+
+    # ----------------------------------------------------------------- configuration
+    def _checked_setpoint(self, hz) -> float:
+        top = self.params["speed.max_bull_gear_hz"]
+        hz = in_range("speed_setpoint_hz", hz, 0.0, top)
+        omega = 2.0 * math.pi * hz
+        if omega > 0.0:
+            self._check_stable(self._cond, omega)
+        return omega
+
+    def set_speed_setpoint(self, hz: float) -> None:
+        """Change the bull-gear speed setpoint (Hz); the speed controller takes the machine there."""
+        self._setpoint = self._checked_setpoint(hz)
+        self._op = OperatingPoint(self._op.speed_rad_s, self._setpoint, self._op.motor_mode)
+        self._disc = None
+
+    @property
+    def speed_setpoint_hz(self) -> float:
+        return self._setpoint / (2.0 * math.pi)
+
+    def set_noise(self, config) -> None:
+        """Set the measurement noise (a NoiseConfig, or None for none); the stream is re-seeded reproducibly."""
+        self._noise_config = config
+        if config is None:
+            self._noise = None
+            return
+        from .noise import NoiseGenerator
+
+        seed = (self.seed, self.sample_index)
+        self._noise = NoiseGenerator(config, len(PROBE_CHANNELS), len(SPEED_CHANNELS), seed)
+
+    def _check_stable(self, cond, omega: float) -> None:
+        a = system_matrix(self.params, cond, OperatingPoint(omega, omega, 0))
+        lam = eigenvalues(a)
+        lam = lam[np.abs(lam) > 1e-6]
+        worst = lam[np.argmax(lam.real)]
+        if worst.real > 1e-9 * max(1.0, abs(worst)):
+            raise UnstableModelError(
+                f"the model is unstable at {omega / (2 * math.pi):.4g} Hz: eigenvalue {worst.real:.4g}"
+                f"{worst.imag:+.4g}j (rad/s), i.e. {abs(worst.imag) / (2 * math.pi):.4g} Hz growing at "
+                f"{worst.real:.3g} 1/s"
+            )
+
+    # ----------------------------------------------------------------- faults
+    def inject(self, spec: FaultSpec) -> FaultRecord:
+        """Activate a fault from the next sample on; raises FaultError / UnstableModelError and changes nothing."""
+        values = validate_fault(spec, fault_defaults(self.params, spec), self.params)
+        record = FaultRecord(self._next_id, spec.kind, spec.target, values, self.sample_index)
+        records = {**self._records, record.id: record}
+        cond = condition_from(records.values(), self.params)
+        if spec.kind == "tooth_width":
+            mesh_stiffness_N_m(self.params, cond.tooth_width_pct["bull_gear"], cond.tooth_width_pct[spec.target])
+        if getattr(self, "_setpoint", 0.0) > 0.0:
+            self._check_stable(cond, self._setpoint)
+        self._records, self._cond, self._next_id = records, cond, self._next_id + 1
+        self._timeline.append(FaultEvent(self.sample_index, "inject", record))
+        self._disc = None
+        return record
+
+    def clear(self, fault_id: int) -> int:
+        """Deactivate fault ``fault_id`` from the next sample on; returns that sample index."""
+        from .errors import FaultError
+
+        if fault_id not in self._records:
+            active = ", ".join(str(i) for i in self._records) or "none"
+            raise FaultError(f"fault id {fault_id} is not active; active ids: {active}")
+        records = {k: r for k, r in self._records.items() if k != fault_id}
+        self._timeline.append(FaultEvent(self.sample_index, "clear", self._records[fault_id]))
+        self._records, self._cond = records, condition_from(records.values(), self.params)
+        self._disc = None
+        return self.sample_index
+
+    def clear_all(self):
+        ids = list(self._records)
+        for i in ids:
+            self.clear(i)
+        return ids, self.sample_index
+
+    @property
+    def active_faults(self) -> list:
+        return list(self._records.values())
+
+    @property
+    def fault_timeline(self) -> list:
+        return list(self._timeline)
+
+    # ----------------------------------------------------------------- stepping
+    @property
+    def operating_point(self) -> OperatingPoint:
+        return self._op
+
+    @property
+    def state(self) -> np.ndarray:
+        """Copy of the current augmented state (angles relative to the internal rebase offsets)."""
+        return self._x.copy()
+
+    def system_matrix(self) -> np.ndarray:
+        """A of the current operating point and fault condition (x' = A x)."""
+        return system_matrix(self.params, self._cond, self._op)
+
+    def output_matrix(self) -> np.ndarray:
+        """C (23 x N): 12 probe displacements (m), 8 own-sense speeds (rad/s), 3 shaft angles (rad, w/o offset)."""
+        return self._c.copy()
+
+    def dynamics(self, t: float, x: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
+        """x' = A x + B u at the current operating point; u = extra generalised forces (20,), N and N m."""
+        dx = self.system_matrix() @ x
+        if u is not None:
+            dx += input_matrix(self.params, self._cond, self._op) @ np.asarray(u, dtype=float)
+        return dx
+
+    def advance(self, n: int) -> Block:
+        """Produce the next ``n`` samples."""
+        n = int(n)
+        if n < 0:
+            raise ParameterError(f"advance(n): n must be >= 0, got {n}")
+        first, parts, left = self.sample_index, [], n
+        while left > 0:
+            self._schedule()
+            seg = min(left, self._chunk) if self._transient else left
+            y, self._x = self._disc.run(self._x, seg)
+            parts.append(y)
+            left -= seg
+            self.sample_index += seg
+        if len(parts) == 1:
+            y = parts[0]
+        else:
+            y = np.concatenate(parts, axis=1) if parts else np.empty((self._c.shape[0], 0))
+        block = self._sensors(first, y)
+        self._rebase()
+        return block
+
+    def _schedule(self) -> None:
+        """Pick motor mode and operating point from the state; rediscretise when they change."""
+        x, sp = self._x, self._setpoint
+        w_m = x[N_DOF + DOF_NAMES.index("motor.theta")]
+        w_b = x[N_DOF + DOF_NAMES.index("bull_gear.theta")]
+        mode = self._controller.mode(sp, w_m, x[I_PI])
+        if abs(w_b - sp) <= self._tol and mode == 0:
+            speed = sp
+        elif abs(w_b - self._op.speed_rad_s) > self._tol:
+            speed = w_b
+        else:
+            speed = self._op.speed_rad_s
+        self._transient = mode != 0 or abs(w_b - sp) > self._tol
+        op = OperatingPoint(speed, sp, mode)
+        if op != self._op:
+            if speed != self._op.speed_rad_s:
+                self._sync_exosystem()
+            self._op, self._disc = op, None
+        if self._disc is None:
+            self._disc = self._discretization()
+
+    def _discretization(self) -> Discretization:
+        key = (self._op, id(self._cond))
+        if key not in self._cache:
+            if len(self._cache) > 8:
+                self._cache.clear()
+            a = system_matrix(self.params, self._cond, self._op)
+            self._cache[key] = Discretization(a, self._c, 1.0 / self.fs_hz, self._chunk)
+        return self._cache[key]
+
+    def _sync_exosystem(self) -> None:
+        for shaft, (ic, is_) in I_EXO.items():
+            k = DOF_NAMES.index(f"{shaft}.theta")
+            angle = self._x[k] + self._offset[k]
+            self._x[ic], self._x[is_] = math.cos(angle), math.sin(angle)
+
+    def _rebase(self) -> None:
+        """Move a whole-train rigid rotation from the state into the angle offsets (keeps the state small)."""
+        k = DOF_NAMES.index("bull_gear.theta")
+        if abs(self._x[k]) < REBASE_RAD:
+            return
+        shift = self._x[k] * rigid_rotation(self.params)
+        self._x[I_Q] -= shift
+        self._offset += shift
+
+    def _sensors(self, first: int, y: np.ndarray) -> Block:
+        n = y.shape[1]
+        probes, speeds, angles = y[:12], y[12:20], y[20:23]
+        for row, shaft in enumerate(SHAFTS):
+            k = DOF_NAMES.index(f"{shaft}.theta")
+            angles[row] += ROTATION_SENSE[shaft] * self._offset[k]
+        if self._noise is not None:
+            probes += self._noise.probe(n)
+            speeds += self._noise.speed(n)
+        if self.probe_output == "volts":
+            probes = to_volts(self.params, probes)
+        events, pulse = self._keyphasor.process(angles, first)
+        t = (first + np.arange(n)) / self.fs_hz
+        return Block(first, t, np.ascontiguousarray(probes), np.ascontiguousarray(speeds), pulse, events)
+
+
+def reference_dynamics(sim: Simulator):
+    """Nonlinear reference f(t, x) for ``sim``'s current faults and setpoint (see compander_model.nonlinear)."""
+    from .nonlinear import ReferenceDynamics
+
+    return ReferenceDynamics(sim.params, sim._cond, sim._setpoint, sim._offset)
