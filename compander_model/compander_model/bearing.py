@@ -14,7 +14,9 @@ class Bearing:
     def __init__(self, dofs, z_m: float, coeffs: dict, stiffness_factor=1.0, damping_factor=1.0):
         self.dofs = list(dofs)
         t = station_matrix(z_m)
-        kb = stiffness_factor * np.array([[coeffs["kxx_N_m"], coeffs["kxy_N_m"]], [coeffs["kyx_N_m"], coeffs["kyy_N_m"]]])
+        kb = stiffness_factor * np.array(
+            [[coeffs["kxx_N_m"], coeffs["kxy_N_m"]], [coeffs["kyx_N_m"], coeffs["kyy_N_m"]]]
+        )
         cb = damping_factor * np.array(
             [[coeffs["cxx_N_s_m"], coeffs["cxy_N_s_m"]], [coeffs["cyx_N_s_m"], coeffs["cyy_N_s_m"]]]
         )

@@ -9,8 +9,7 @@ import numpy as np
 import scipy.linalg
 
 from .dofs import DOF_NAMES, N_DOF
-from .faults import FaultSpec, condition_from, fault_defaults, validate_fault
-from .faults import FaultRecord
+from .faults import FaultRecord, FaultSpec, condition_from, fault_defaults, validate_fault
 from .model import OperatingPoint, build_assembly
 from .statespace import mechanical_matrix
 
@@ -33,7 +32,8 @@ def modes(params, speed_hz: float, faults=(), min_hz: float = 0.01) -> ModalResu
     The aerodynamic loads enter linearised (their damping); the speed controller is not part of the mechanical system.
     """
     records = [
-        FaultRecord(k, f.kind, f.target, validate_fault(f, fault_defaults(params, f), params), 0) for k, f in enumerate(faults)
+        FaultRecord(k, f.kind, f.target, validate_fault(f, fault_defaults(params, f), params), 0)
+        for k, f in enumerate(faults)
     ]
     cond = condition_from(records, params)
     omega = 2.0 * math.pi * speed_hz
@@ -45,7 +45,12 @@ def modes(params, speed_hz: float, faults=(), min_hz: float = 0.01) -> ModalResu
     lam, vec = lam[order], vec[:, order]
     vec = vec / vec[np.argmax(np.abs(vec), axis=0), np.arange(vec.shape[1])]
     return ModalResult(
-        speed_hz, lam.imag / (2 * math.pi), np.abs(lam) / (2 * math.pi), -lam.real / np.abs(lam), vec, DOF_NAMES
+        speed_hz,
+        lam.imag / (2 * math.pi),
+        np.abs(lam) / (2 * math.pi),
+        -lam.real / np.abs(lam),
+        vec,
+        DOF_NAMES,
     )
 
 

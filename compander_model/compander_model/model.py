@@ -16,7 +16,11 @@ from .params import INERTIAS, SHAFTS, STAGES
 from .rotor import RigidRotor, station_matrix
 from .torsion import Inertia, RotationalDamper, TorsionalShaft
 
-SHAFT_LINKS = (("motor", "bull_gear", "motor"), ("pinion1", "stage1", "stage1"), ("pinion1", "stage2", "stage2"))
+SHAFT_LINKS = (
+    ("motor", "bull_gear", "motor"),
+    ("pinion1", "stage1", "stage1"),
+    ("pinion1", "stage2", "stage2"),
+)
 SHAFT_LINKS += (("pinion2", "stage3", "stage3"), ("pinion2", "expander", "expander"))
 
 
@@ -52,10 +56,17 @@ def build_assembly(params, cond, op: OperatingPoint) -> Assembly:
     asm = Assembly(DOF_NAMES)
     for shaft in SHAFTS:
         dofs = [f"{shaft}.{d}" for d in LATERAL]
-        rotor = RigidRotor(dofs, params[f"rotors.{shaft}.mass_kg"], params[f"rotors.{shaft}.transverse_inertia_kg_m2"],
-                           polar_inertia(params, shaft))
+        rotor = RigidRotor(
+            dofs,
+            params[f"rotors.{shaft}.mass_kg"],
+            params[f"rotors.{shaft}.transverse_inertia_kg_m2"],
+            polar_inertia(params, shaft),
+        )
         asm.add(rotor, spin_rad_s(params, shaft, op.speed_rad_s))
-        for side, z in (("1", -params[f"rotors.{shaft}.bearing_a_m"]), ("2", params[f"rotors.{shaft}.bearing_b_m"])):
+        for side, z in (
+            ("1", -params[f"rotors.{shaft}.bearing_a_m"]),
+            ("2", params[f"rotors.{shaft}.bearing_b_m"]),
+        ):
             name = f"{shaft}_{side}"
             kf, cf = cond.bearing_factors[name]
             asm.add(Bearing(dofs, z, params.bearing(name), kf, cf))
@@ -63,8 +74,14 @@ def build_assembly(params, cond, op: OperatingPoint) -> Assembly:
         asm.add(Inertia(f"{i}.theta", params[f"inertias.{i}_kg_m2"]))
         asm.add(RotationalDamper(f"{i}.theta", params[f"hydrodynamic_damping.{i}_N_m_s_rad"]))
     for a, b, key in SHAFT_LINKS:
-        asm.add(TorsionalShaft(f"{a}.theta", f"{b}.theta", params[f"shafts.{key}.stiffness_N_m_rad"],
-                               params[f"shafts.{key}.damping_N_m_s_rad"]))
+        asm.add(
+            TorsionalShaft(
+                f"{a}.theta",
+                f"{b}.theta",
+                params[f"shafts.{key}.stiffness_N_m_rad"],
+                params[f"shafts.{key}.damping_N_m_s_rad"],
+            )
+        )
     for pinion in SHAFTS[1:]:
         asm.add(mesh_element(params, cond, pinion))
     for stage in STAGES:
@@ -81,8 +98,15 @@ def mesh_element(params, cond, pinion: str) -> GearMesh:
     dofs = ["bull_gear.x", "bull_gear.y", "bull_gear.theta", f"{pinion}.x", f"{pinion}.y", f"{pinion}.theta"]
     rb_b = params.pitch_radius_m("bull_gear") * math.cos(phi)
     rb_p = params.pitch_radius_m(pinion) * math.cos(phi)
-    return GearMesh(dofs, k, params["gears.mesh_damping_N_s_m"], phi, params[f"gears.mesh_position_{pinion}_rad"],
-                    rb_b, rb_p)
+    return GearMesh(
+        dofs,
+        k,
+        params["gears.mesh_damping_N_s_m"],
+        phi,
+        params[f"gears.mesh_position_{pinion}_rad"],
+        rb_b,
+        rb_p,
+    )
 
 
 def constant_force(params, cond, op: OperatingPoint) -> np.ndarray:

@@ -20,7 +20,16 @@ INERTIAS = ("motor", "bull_gear", "pinion1", "pinion2", "stage1", "stage2", "sta
 STAGES = ("stage1", "stage2", "stage3", "expander")
 BEARINGS = ("bull_gear_1", "bull_gear_2", "pinion1_1", "pinion1_2", "pinion2_1", "pinion2_2")
 STAGE_SHAFT = {"stage1": "pinion1", "stage2": "pinion1", "stage3": "pinion2", "expander": "pinion2"}
-BEARING_COEFFS = ("kxx_N_m", "kxy_N_m", "kyx_N_m", "kyy_N_m", "cxx_N_s_m", "cxy_N_s_m", "cyx_N_s_m", "cyy_N_s_m")
+BEARING_COEFFS = (
+    "kxx_N_m",
+    "kxy_N_m",
+    "kyx_N_m",
+    "kyy_N_m",
+    "cxx_N_s_m",
+    "cxy_N_s_m",
+    "cyx_N_s_m",
+    "cyy_N_s_m",
+)
 
 # Keys whose value may be zero or negative (everything else numeric must be > 0).
 _SIGNED_SUFFIXES = (

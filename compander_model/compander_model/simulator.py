@@ -23,6 +23,7 @@ from .validate import in_range
 SPEED_CHANNELS = tuple(f"{i}_speed" for i in INERTIAS)
 MAX_FS_HZ = 1.0e6
 REBASE_RAD = 2.0 * math.pi * 1000.0
+MAX_SEGMENT = 4096  # samples per stepper call: keeps the output intermediate in cache
 
 
 @dataclass
@@ -48,8 +49,18 @@ class Simulator:
     speed_channels = SPEED_CHANNELS
     keyphasor_shafts = SHAFTS
 
-    def __init__(self, params=None, fs_hz=25600.0, speed_setpoint_hz=None, start="steady", noise=None, seed=0,
-                 faults=(), probe_output="displacement", chunk=256):
+    def __init__(
+        self,
+        params=None,
+        fs_hz=25600.0,
+        speed_setpoint_hz=None,
+        start="steady",
+        noise=None,
+        seed=0,
+        faults=(),
+        probe_output="displacement",
+        chunk=256,
+    ):
         self.params = params if params is not None else load_parameters()
         self.fs_hz = in_range("fs_hz", fs_hz, 0.0, MAX_FS_HZ, lo_open=True)
         if start not in ("steady", "rest"):
@@ -80,8 +91,9 @@ class Simulator:
             self._x = rest_state()
             self._op = OperatingPoint(0.0, self._setpoint, self._controller.mode(self._setpoint, 0.0, 0.0))
         kp = self.params
-        self._keyphasor = KeyphasorDetector(SHAFTS, kp["sensors.keyphasor_angle_rad"],
-                                            kp["sensors.keyphasor_pulse_width_rad"], self.fs_hz)
+        self._keyphasor = KeyphasorDetector(
+            SHAFTS, kp["sensors.keyphasor_angle_rad"], kp["sensors.keyphasor_pulse_width_rad"], self.fs_hz
+        )
         self._noise_config, self._noise = None, None
         self.set_noise(noise)
 
@@ -105,15 +117,19 @@ class Simulator:
         return self._setpoint / (2.0 * math.pi)
 
     def set_noise(self, config) -> None:
-        """Set the measurement noise (a NoiseConfig, or None for none); the stream is re-seeded reproducibly."""
-        self._noise_config = config
-        if config is None:
-            self._noise = None
-            return
-        from .noise import NoiseGenerator
+        """Set the measurement noise (a NoiseConfig, or None for none) from the next sample on.
 
-        seed = (self.seed, self.sample_index)
-        self._noise = NoiseGenerator(config, len(PROBE_CHANNELS), len(SPEED_CHANNELS), seed)
+        The random streams are seeded once from ``seed`` and continue across level changes, so a run is reproducible
+        for a given seed and sequence of calls.
+        """
+        from .noise import NoiseConfig, NoiseGenerator
+
+        config = NoiseConfig() if config is None else config
+        self._noise_config = config
+        if self._noise is None:
+            self._noise = NoiseGenerator(config, len(PROBE_CHANNELS), len(SPEED_CHANNELS), self.seed)
+        else:
+            self._noise.set_config(config)
 
     def _check_stable(self, cond, omega: float) -> None:
         a = system_matrix(self.params, cond, OperatingPoint(omega, omega, 0))
@@ -203,7 +219,7 @@ class Simulator:
         first, parts, left = self.sample_index, [], n
         while left > 0:
             self._schedule()
-            seg = min(left, self._chunk) if self._transient else left
+            seg = min(left, self._chunk if self._transient else MAX_SEGMENT)
             y, self._x = self._disc.run(self._x, seg)
             parts.append(y)
             left -= seg
@@ -267,7 +283,7 @@ class Simulator:
         for row, shaft in enumerate(SHAFTS):
             k = DOF_NAMES.index(f"{shaft}.theta")
             angles[row] += ROTATION_SENSE[shaft] * self._offset[k]
-        if self._noise is not None:
+        if not self._noise_config.is_silent:
             probes += self._noise.probe(n)
             speeds += self._noise.speed(n)
         if self.probe_output == "volts":

@@ -5,8 +5,6 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
-
-from compander_model import load_parameters
 from compander_model.assembly import Assembly
 from compander_model.bearing import Bearing
 from compander_model.faults import Condition
@@ -15,12 +13,22 @@ from compander_model.rotor import RigidRotor
 from compander_model.statespace import mechanical_matrix
 from compander_model.torsion import Inertia, TorsionalShaft
 
+from compander_model import load_parameters
+
 M, IT, IP, K, A = 120.0, 4.0, 1.5, 3.0e6, 0.2
 
 
 def iso_bearing(k):
-    return dict(kxx_N_m=k, kxy_N_m=0.0, kyx_N_m=0.0, kyy_N_m=k, cxx_N_s_m=0.0, cxy_N_s_m=0.0, cyx_N_s_m=0.0,
-                cyy_N_s_m=0.0)
+    return dict(
+        kxx_N_m=k,
+        kxy_N_m=0.0,
+        kyx_N_m=0.0,
+        kyy_N_m=k,
+        cxx_N_s_m=0.0,
+        cxy_N_s_m=0.0,
+        cyx_N_s_m=0.0,
+        cyy_N_s_m=0.0,
+    )
 
 
 def rotor_freqs(spin):
@@ -59,14 +67,16 @@ def test_rigid_rotation_is_free_of_stiffness_and_mesh_force():
 
 
 def test_static_mesh_force_pushes_pinions_along_the_line_of_action():
+    """Pinion 1 (right) is lifted and pinion 2 (left) pushed down by the driving bull gear, along n."""
+    from compander_model.dofs import INDEX
+
     from compander_model import Simulator
 
-    sim = Simulator()
-    x = sim.state
+    x = Simulator().state
     phi = load_parameters()["gears.pressure_angle_rad"]
     for pinion, sign in (("pinion1", 1.0), ("pinion2", -1.0)):
-        i = sim.system_matrix().shape  # noqa: F841 - ensures the system builds
-        dx = x[["pinion1", "pinion2"].index(pinion) * 5 + 5]
-        dy = x[["pinion1", "pinion2"].index(pinion) * 5 + 6]
-        assert sign * dy > 0  # the separating/tangential tooth force lifts pinion 1 and pushes pinion 2 down
-        assert abs(math.atan2(abs(dx), abs(dy))) < math.pi / 2 - phi / 4
+        dx, dy = x[INDEX[f"{pinion}.x"]], x[INDEX[f"{pinion}.y"]]
+        assert sign * dy > 0
+        assert sign * dx > 0  # the separating component points away from the bull gear
+        # the bearings are stiffer vertically, so the deflection leans further from vertical than n does
+        assert math.atan2(abs(dx), abs(dy)) > phi

@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from compander_model.modal import modes
 
 from compander_model import FaultSpec, Simulator, load_parameters
-from compander_model.modal import modes
 
 FS = 25600.0
 N = 25600  # 1 s: 1 Hz bins resolve 29.997 Hz and 279.972 Hz within half a bin
@@ -71,8 +71,12 @@ def test_tooth_width_reduction_lowers_mode_near_100_hz_and_changes_response():
     band = (healthy.freq_hz > 70) & (healthy.freq_hz < 130)
     assert band.any()
     shift = damaged.freq_hz[band] - healthy.freq_hz[band]
-    print("modes near 100 Hz, healthy:", np.round(healthy.freq_hz[band], 2), "80 % width:",
-          np.round(damaged.freq_hz[band], 2))
+    print(
+        "modes near 100 Hz, healthy:",
+        np.round(healthy.freq_hz[band], 2),
+        "80 % width:",
+        np.round(damaged.freq_hz[band], 2),
+    )
     assert shift.min() < -0.05 * healthy.freq_hz[band][np.argmin(shift)]
     imb = FaultSpec("imbalance", "pinion2", {"amount_kg_m": 2.63e-5})
     a = Simulator(faults=[imb]).advance(12800).probes

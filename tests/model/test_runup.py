@@ -3,10 +3,10 @@
 import math
 
 import numpy as np
+from compander_model.simulator import reference_dynamics
 from scipy.integrate import solve_ivp
 
 from compander_model import FaultSpec, Simulator
-from compander_model.simulator import reference_dynamics
 
 FS = 5120.0
 
@@ -21,7 +21,7 @@ def test_runup_reaches_setpoint_under_torque_limit_and_settles():
     reach = np.argmax(bull > 0.99 * target) / FS
     print(f"run-up to 99 % of rated: {reach:.2f} s; final speed error {bull[-1] - target:+.2e} rad/s")
     assert 3.0 < reach < 30.0
-    assert abs(bull[-int(FS):].mean() - target) < 1e-3 * target
+    assert abs(bull[-int(FS) :].mean() - target) < 1e-3 * target
     assert sim.operating_point.motor_mode == 0 and sim.operating_point.speed_rad_s == target
 
 
@@ -47,7 +47,11 @@ def test_runup_deviation_from_nonlinear_reference_is_reported():
     ref = np.vstack([c[:12] @ sol.y, c[12:20] @ sol.y])
     got = np.vstack([block.probes, block.speeds])
     rel = np.max(np.abs(got - ref), axis=1) / np.ptp(ref, axis=1)
-    print("run-up (1 s from ~40 % speed) max deviation / peak-to-peak: probes",
-          " ".join(f"{r:.1e}" for r in rel[:12]), "speeds", " ".join(f"{r:.1e}" for r in rel[12:]))
+    print(
+        "run-up (1 s from ~40 % speed) max deviation / peak-to-peak: probes",
+        " ".join(f"{r:.1e}" for r in rel[:12]),
+        "speeds",
+        " ".join(f"{r:.1e}" for r in rel[12:]),
+    )
     assert np.all(rel[12:] < 0.05)
     assert np.all(rel[:12] < 0.5)

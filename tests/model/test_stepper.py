@@ -16,8 +16,7 @@ def reference_segment(sim, x0, n):
     """Integrate sim.dynamics from x0 over n samples with DOP853; returns outputs at the n sample times and x_end."""
     a = sim.system_matrix()
     t_eval = np.arange(n + 1) / FS
-    sol = solve_ivp(lambda t, x: a @ x, (0.0, t_eval[-1]), x0, method="DOP853", t_eval=t_eval, rtol=1e-10,
-                    atol=1e-13)
+    sol = solve_ivp(lambda t, x: a @ x, (0.0, t_eval[-1]), x0, method="DOP853", t_eval=t_eval, rtol=1e-10, atol=1e-13)
     assert sol.success
     assert np.allclose(sim.dynamics(0.0, x0), a @ x0)
     return sim.output_matrix()[:20] @ sol.y[:, :n], sol.y[:, -1]

@@ -28,7 +28,11 @@ def params():
         ("inertias.motor_kg_m2", math.inf, "inertias.motor_kg_m2 must be a finite number"),
         ("bearing_types.sleeve.kxx_N_m", 0.0, "bearing_types.sleeve.kxx_N_m = 0 is out of range"),
         ("gears.teeth_pinion2", 24.5, "gears.teeth_pinion2 must be a whole number"),
-        ("speed.max_bull_gear_hz", 10.0, "speed.max_bull_gear_hz = 10 is out of range; allowed [29.997, inf)"),
+        (
+            "speed.max_bull_gear_hz",
+            10.0,
+            "speed.max_bull_gear_hz = 10 is out of range; allowed [29.997, inf)",
+        ),
     ],
 )
 def test_bad_parameters_name_field_and_range(params, key, value, needle):
@@ -53,8 +57,14 @@ def test_unknown_parameter_and_missing_file(params, tmp_path):
         (FaultSpec("tooth_width", "bull_gear", {"width_pct": 0.0}), r"allowed \(57.51, 100\] %"),
         (FaultSpec("tooth_width", "bull_gear", {"width_pct": 100.5}), r"allowed \(57.51, 100\] %"),
         (FaultSpec("tooth_width", "bull_gear", {"width_pct": 50.0}), r"must stay > 0"),
-        (FaultSpec("tooth_width", "pinion1", {"width_pct": float("nan")}), "width_pct must be a finite number"),
-        (FaultSpec("tooth_width", "pinion3", {"width_pct": 90.0}), "unknown target 'pinion3'.*bull_gear, pinion1"),
+        (
+            FaultSpec("tooth_width", "pinion1", {"width_pct": float("nan")}),
+            "width_pct must be a finite number",
+        ),
+        (
+            FaultSpec("tooth_width", "pinion3", {"width_pct": 90.0}),
+            "unknown target 'pinion3'.*bull_gear, pinion1",
+        ),
         (FaultSpec("imbalance", "pinion2", {"amount_kg_m": -1e-5}), r"amount_kg_m = -1e-05 is out of range"),
         (FaultSpec("imbalance", "pinion2", {"amount_kg_m": math.inf}), "must be a finite number"),
         (FaultSpec("imbalance", "pinion2", {}), r"imbalance.amount_kg_m \(kg m\) is required"),

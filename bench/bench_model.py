@@ -1,0 +1,77 @@
+"""Benchmark: compander_model stepping speed at fs = 25.6 kHz, all sensor channels, steady state, one core.
+
+Prints the real-time factor of Simulator.advance() (probes, torsional speeds, keyphasor, noise) and the speed ratio
+against scipy.signal.lsim producing the same outputs from the same discrete system, measured side by side.
+Run by hand:  OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python bench/bench_model.py
+"""
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+import scipy.signal  # noqa: E402
+from compander_model.noise import NoiseConfig  # noqa: E402
+
+from compander_model import FaultSpec, Simulator  # noqa: E402
+
+FAULTS = [FaultSpec("imbalance", "pinion2", {"amount_kg_m": 2.63e-5})]
+
+
+def time_simulator(seconds: float, block_s: float, fs: float, noise: bool) -> float:
+    cfg = NoiseConfig(probe_white_m=2e-7, probe_ar_m=3e-7, speed_white_rad_s=1e-3) if noise else None
+    sim = Simulator(fs_hz=fs, faults=FAULTS, noise=cfg)
+    n = int(round(block_s * fs))
+    sim.advance(n)  # discretisation and first-call costs are not part of the steady stepping rate
+    blocks = int(round(seconds / block_s))
+    t0 = time.perf_counter()
+    for _ in range(blocks):
+        sim.advance(n)
+    return blocks * n / fs / (time.perf_counter() - t0)
+
+
+def lsim_ratio(seconds: float, fs: float):
+    """Wall time of lsim vs Simulator for the same samples, and the max output difference."""
+    sim = Simulator(fs_hz=fs, faults=FAULTS)
+    x0, a, c = sim.state, sim.system_matrix(), sim.output_matrix()[:20]
+    n = int(round(seconds * fs))
+    step = int(round(0.1 * fs))
+    t0 = time.perf_counter()
+    blocks = [sim.advance(min(step, n - k)) for k in range(0, n, step)]
+    ours = time.perf_counter() - t0
+    probes = np.hstack([b.probes for b in blocks])
+    speeds = np.hstack([b.speeds for b in blocks])
+    sys = scipy.signal.StateSpace(a, np.zeros((a.shape[0], 1)), c, np.zeros((c.shape[0], 1)))
+    t = np.arange(n) / fs
+    t0 = time.perf_counter()
+    _, y, _ = scipy.signal.lsim(sys, np.zeros(n), t, X0=x0, interp=False)
+    theirs = time.perf_counter() - t0
+    dev_probe = np.max(np.abs(probes.T - y[:, :12])) / np.ptp(y[:, :12], axis=0).min()
+    dev_speed = np.max(np.abs(speeds.T - y[:, 12:]) / np.abs(y[:, 12:]).max(axis=0))
+    return ours, theirs, float(dev_probe), float(dev_speed)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per measurement")
+    ap.add_argument("--fs", type=float, default=25600.0)
+    args = ap.parse_args()
+    for block_s in (0.02, 0.1, 1.0):
+        for noise in (False, True):
+            rtf = time_simulator(args.seconds, block_s, args.fs, noise)
+            print(
+                f"Simulator.advance block {block_s:5.2f} s, noise {'on ' if noise else 'off'}: {rtf:7.1f} x real time"
+            )
+    ours, theirs, dp, ds = lsim_ratio(min(args.seconds, 5.0), args.fs)
+    print(
+        f"same {min(args.seconds, 5.0):.0f} s of outputs (0.1 s blocks): Simulator {ours:.3f} s, scipy.signal.lsim "
+        f"{theirs:.3f} s, ratio {theirs / ours:.1f}x; max |difference|: probes {dp:.1e} of the smallest "
+        f"peak-to-peak, speeds {ds:.1e} of the speed"
+    )
+
+
+if __name__ == "__main__":
+    main()
