@@ -49,7 +49,7 @@ def lsim_ratio(seconds: float, fs: float):
     t0 = time.perf_counter()
     _, y, _ = scipy.signal.lsim(sys, np.zeros(n), t, X0=x0, interp=False)
     theirs = time.perf_counter() - t0
-    dev_probe = np.max(np.abs(probes.T - y[:, :12])) / np.ptp(y[:, :12], axis=0).min()
+    dev_probe = np.max(np.abs(probes[8:12].T - y[:, 8:12])) / np.ptp(y[:, 8:12], axis=0).min()  # pinion 2 (imbalanced)
     dev_speed = np.max(np.abs(speeds.T - y[:, 12:]) / np.abs(y[:, 12:]).max(axis=0))
     return ours, theirs, float(dev_probe), float(dev_speed)
 
@@ -65,10 +65,10 @@ def main():
             print(
                 f"Simulator.advance block {block_s:5.2f} s, noise {'on ' if noise else 'off'}: {rtf:7.1f} x real time"
             )
-    ours, theirs, dp, ds = lsim_ratio(min(args.seconds, 5.0), args.fs)
+    ours, theirs, dp, ds = lsim_ratio(min(args.seconds, 10.0), args.fs)
     print(
-        f"same {min(args.seconds, 5.0):.0f} s of outputs (0.1 s blocks): Simulator {ours:.3f} s, scipy.signal.lsim "
-        f"{theirs:.3f} s, ratio {theirs / ours:.1f}x; max |difference|: probes {dp:.1e} of the smallest "
+        f"same {min(args.seconds, 10.0):.0f} s of outputs (0.1 s blocks): Simulator {ours:.3f} s, scipy.signal.lsim "
+        f"{theirs:.3f} s, ratio {theirs / ours:.1f}x; max |difference|: probes {dp:.1e} of the pinion-2 "
         f"peak-to-peak, speeds {ds:.1e} of the speed"
     )
 

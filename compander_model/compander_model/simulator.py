@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._blas import single_thread
 from .dofs import DOF_NAMES, I_EXO, I_PI, I_Q, N_DOF, ROTATION_SENSE
 from .errors import ParameterError, UnstableModelError
 from .faults import FaultEvent, FaultRecord, FaultSpec, condition_from, fault_defaults, validate_fault
@@ -216,6 +217,10 @@ class Simulator:
         n = int(n)
         if n < 0:
             raise ParameterError(f"advance(n): n must be >= 0, got {n}")
+        with single_thread():
+            return self._advance(n)
+
+    def _advance(self, n: int) -> Block:
         first, parts, left = self.sample_index, [], n
         while left > 0:
             self._schedule()

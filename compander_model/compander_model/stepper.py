@@ -2,8 +2,7 @@
 
 Phi = expm(A h) is exact for this system (all inputs are exosystem states), so it is equivalent to ZOH and FOH
 discretisation of the input-driven form. Outputs of a block are computed chunk-wise: with H_k = C Phi^k
-(k < chunk) precomputed, the outputs of chunk j are H @ x_j, and x_{j+1} = Phi^chunk x_j. One BLAS call then produces
-all samples of a block.
+(k < chunk) precomputed, the outputs of chunk j are H x_j and x_{j+1} = Phi^chunk x_j.
 """
 
 from __future__ import annotations
@@ -11,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-BATCH = 16  # chunks per matrix product: keeps the intermediate in cache
+BATCH = 16  # chunks expanded per matrix product
 
 
 class Discretization:
@@ -44,7 +43,11 @@ class Discretization:
         return self._powers[k]
 
     def run(self, x0: np.ndarray, n: int):
-        """Outputs (n_out, n) for samples k = 0..n-1 (sample 0 is x0) and the state after n steps."""
+        """Outputs (n_out, n) for samples k = 0..n-1 (sample 0 is x0) and the state after n steps.
+
+        The chunk start states are propagated with Phi^chunk, then BATCH chunks at a time are expanded with one
+        matrix product against the output table (the table is read once per batch, not once per chunk).
+        """
         m = self.chunk
         full, rest = divmod(n, m)
         starts = np.empty((full + 1, self.n_state))
@@ -59,5 +62,4 @@ class Discretization:
         if rest:
             cols = (np.arange(self.n_out)[:, None] * m + np.arange(rest)).ravel()
             y[:, full * m :] = (starts[full] @ self.table[:, cols]).reshape(self.n_out, rest)
-        x_end = self.power(rest) @ starts[full]
-        return y, x_end
+        return y, self.power(rest) @ starts[full]
