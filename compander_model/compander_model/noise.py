@@ -1,0 +1,246 @@
+"""Measurement noise for the simulated sensors: white Gaussian plus AR(p) coloured noise.
+
+Each channel group (proximity probes, torsional speeds) gets two independent noise components:
+
+* additive white Gaussian noise of standard deviation ``*_white_*``;
+* an AR(p) process ``x[k] = a1 x[k-1] + ... + ap x[k-p] + e[k]`` (white Gaussian innovation ``e``),
+  scaled so that its *stationary* standard deviation is ``*_ar_*``.
+
+The AR filter starts in a state drawn from its stationary distribution, so the noise is
+stationary from the first sample, and the filter state is carried from call to call: one call of
+``n`` samples gives exactly the same numbers as several calls adding up to ``n``.
+
+Units: probe noise in metres of shaft displacement (the simulator converts to volts when asked),
+speed noise in rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import linalg, signal
+
+from .errors import ParameterError
+
+__all__ = [
+    "NoiseConfig",
+    "NoiseConfigError",
+    "NoiseGenerator",
+    "ar_autocovariance",
+    "ar_poles",
+    "ar_psd",
+]
+
+MAX_AR_ORDER = 32
+"""Largest AR order accepted by :class:`NoiseConfig`."""
+
+_STD_FIELDS = ("probe_white_m", "probe_ar_m", "speed_white_rad_s", "speed_ar_rad_s")
+
+
+class NoiseConfigError(ParameterError):
+    """An invalid noise setting (a ValueError); the message names the field and the allowed range."""
+
+
+def ar_poles(coefficients) -> np.ndarray:
+    """Poles (complex) of the AR filter ``1 / (1 - a1 z^-1 - ... - ap z^-p)``."""
+    a = np.asarray(coefficients, dtype=float)
+    return np.roots(np.concatenate(([1.0], -a)))
+
+
+def _check_ar_coefficients(coefficients) -> tuple[float, ...]:
+    name = "ar_coefficients"
+    try:
+        coeffs = tuple(float(c) for c in coefficients)
+    except (TypeError, ValueError) as exc:
+        raise NoiseConfigError(f"{name} must be a sequence of real numbers, got {coefficients!r}") from exc
+    if not 1 <= len(coeffs) <= MAX_AR_ORDER:
+        raise NoiseConfigError(f"{name} must hold 1 to {MAX_AR_ORDER} coefficients, got {len(coeffs)}")
+    if not all(math.isfinite(c) for c in coeffs):
+        raise NoiseConfigError(f"{name} must be finite, got {coeffs!r}")
+    radius = float(np.max(np.abs(ar_poles(coeffs))))
+    if radius >= 1.0:
+        raise NoiseConfigError(
+            f"{name}={coeffs!r} is not a stable AR polynomial: largest pole modulus {radius:.6g}, "
+            "allowed: all poles of 1/(1 - a1 z^-1 - ... - ap z^-p) strictly inside the unit circle (< 1)"
+        )
+    return coeffs
+
+
+def _check_std(name: str, value) -> float:
+    try:
+        std = float(value)
+    except (TypeError, ValueError) as exc:
+        raise NoiseConfigError(f"{name} must be a real number >= 0, got {value!r}") from exc
+    if not math.isfinite(std) or std < 0.0:
+        raise NoiseConfigError(f"{name} must be finite and >= 0 (allowed range [0, inf)), got {value!r}")
+    return std
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Noise levels per channel group (standard deviations, SI units).
+
+    Attributes:
+        probe_white_m: std of the additive white Gaussian noise on every probe channel, m.
+        probe_ar_m: stationary std of the AR(p) coloured noise on every probe channel, m.
+        speed_white_rad_s: std of the white Gaussian noise on every torsional speed channel, rad/s.
+        speed_ar_rad_s: stationary std of the AR(p) coloured noise on every speed channel, rad/s.
+        ar_coefficients: (a1, ..., ap) of ``x[k] = a1 x[k-1] + ... + ap x[k-p] + e[k]`` (dimensionless);
+            all poles must lie strictly inside the unit circle. The default (1.6, -0.7) has a
+            resonance near 0.07 fs (poles at radius 0.837).
+    """
+
+    probe_white_m: float = 0.0
+    probe_ar_m: float = 0.0
+    speed_white_rad_s: float = 0.0
+    speed_ar_rad_s: float = 0.0
+    ar_coefficients: tuple[float, ...] = (1.6, -0.7)
+
+    def __post_init__(self) -> None:
+        for name in _STD_FIELDS:
+            object.__setattr__(self, name, _check_std(name, getattr(self, name)))
+        object.__setattr__(self, "ar_coefficients", _check_ar_coefficients(self.ar_coefficients))
+
+    @property
+    def is_silent(self) -> bool:
+        """True when every standard deviation is zero (the generator then only returns zeros)."""
+        return all(getattr(self, name) == 0.0 for name in _STD_FIELDS)
+
+
+def ar_autocovariance(coefficients, n_lags: int, innovation_var: float = 1.0) -> np.ndarray:
+    """Autocovariance r[0..n_lags-1] of the stationary AR(p) process (exact, from Yule-Walker).
+
+    Solves the p+1 linear equations ``r[k] = sum_i a_i r[|k-i|] + innovation_var * delta[k]`` for
+    r[0..p], then extends with the AR recursion. Units: innovation_var in (signal unit)^2.
+    """
+    a = np.asarray(_check_ar_coefficients(coefficients))
+    p = a.size
+    mat = np.eye(p + 1)
+    for k in range(p + 1):
+        for i in range(1, p + 1):
+            mat[k, abs(k - i)] -= a[i - 1]
+    rhs = np.zeros(p + 1)
+    rhs[0] = innovation_var
+    r = list(np.linalg.solve(mat, rhs))
+    while len(r) < n_lags:
+        r.append(float(np.dot(a, r[-1 : -p - 1 : -1])))
+    return np.asarray(r[:n_lags])
+
+
+def ar_psd(coefficients, freq_hz, fs_hz: float, std: float = 1.0) -> np.ndarray:
+    """One-sided power spectral density of the AR process scaled to stationary std ``std``.
+
+    Returns unit^2/Hz at ``freq_hz`` (0 <= f <= fs/2), so that its integral over [0, fs/2] is std^2
+    (the DC and Nyquist points are doubled too: evaluate only inside for exact integrals).
+    """
+    a = np.asarray(_check_ar_coefficients(coefficients))
+    innovation_var = std**2 / ar_autocovariance(a, 1)[0]
+    z = np.exp(-2j * np.pi * np.asarray(freq_hz, dtype=float) / fs_hz)
+    denom = 1.0 - sum(a[i] * z ** (i + 1) for i in range(a.size))
+    return 2.0 * innovation_var / (fs_hz * np.abs(denom) ** 2)
+
+
+class _ArStream:
+    """Unit-innovation AR(p) filter bank for ``n_channels`` channels, state kept between calls."""
+
+    def __init__(self, coefficients: tuple[float, ...], n_channels: int, rng: np.random.Generator):
+        self.coefficients = coefficients
+        self.den = np.concatenate(([1.0], -np.asarray(coefficients)))
+        self.stationary_std = math.sqrt(ar_autocovariance(coefficients, 1)[0])
+        self.zi = self._stationary_state(n_channels, rng)
+
+    def _stationary_state(self, n_channels: int, rng: np.random.Generator) -> np.ndarray:
+        """lfilter state for past outputs drawn from the stationary Gaussian (Toeplitz covariance)."""
+        p = len(self.coefficients)
+        cov = linalg.toeplitz(ar_autocovariance(self.coefficients, p))
+        chol = np.linalg.cholesky(cov)
+        past = rng.standard_normal((n_channels, p)) @ chol.T  # past[:, j] = y[-1-j]
+        # transposed direct form II state for b = [1] (what signal.lfiltic computes, vectorised)
+        zi = np.zeros((n_channels, p))
+        for m in range(p):
+            zi[:, m] = -past[:, : p - m] @ self.den[m + 1 :]
+        return zi
+
+    def filter(self, innovation: np.ndarray) -> np.ndarray:
+        """Filter (n_channels, n) unit innovation; returns output normalised to unit stationary std."""
+        out, self.zi = signal.lfilter([1.0], self.den, innovation, axis=1, zi=self.zi)
+        return out / self.stationary_std
+
+
+class _GroupNoise:
+    """White + AR noise of one channel group, with its own two random streams."""
+
+    def __init__(self, n_channels: int, seed_seq: np.random.SeedSequence):
+        white_seq, ar_seq = seed_seq.spawn(2)
+        self.n_channels = n_channels
+        self.white_rng = np.random.default_rng(white_seq)
+        self.ar_rng = np.random.default_rng(ar_seq)
+        self.ar: _ArStream | None = None
+
+    def _draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        # time-major draw, so that splitting a run into blocks does not change the numbers
+        return rng.standard_normal((n, self.n_channels)).T
+
+    def generate(self, n: int, white_std: float, ar_std: float, coefficients) -> np.ndarray:
+        out = np.zeros((self.n_channels, n))
+        if self.n_channels == 0 or n == 0:
+            return out
+        if white_std > 0.0:
+            out += white_std * self._draw(self.white_rng, n)
+        if ar_std > 0.0:
+            if self.ar is None or self.ar.coefficients != coefficients:
+                self.ar = _ArStream(coefficients, self.n_channels, self.ar_rng)
+            out += ar_std * self.ar.filter(self._draw(self.ar_rng, n))
+        return out
+
+
+class NoiseGenerator:
+    """Seeded noise source for ``n_probe`` probe channels and ``n_speed`` speed channels.
+
+    Args:
+        config: the noise levels (:class:`NoiseConfig`).
+        n_probe: number of probe channels (rows of :meth:`probe`).
+        n_speed: number of speed channels (rows of :meth:`speed`).
+        seed: integer seed (or a ``numpy.random.SeedSequence``); the probe and speed groups and the
+            white and AR components each draw from their own independent stream spawned from it.
+
+    A component whose std is zero draws no random numbers. The AR filter state of a group is
+    created (from the stationary distribution) the first time its AR component is non-zero, and
+    kept when only the levels change through :meth:`set_config`.
+    """
+
+    def __init__(self, config: NoiseConfig, n_probe: int, n_speed: int, seed=0):
+        if not isinstance(config, NoiseConfig):
+            raise NoiseConfigError(f"config must be a NoiseConfig, got {type(config).__name__}")
+        for name, value in (("n_probe", n_probe), ("n_speed", n_speed)):
+            if int(value) != value or value < 0:
+                raise NoiseConfigError(f"{name} must be an integer >= 0, got {value!r}")
+        seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        probe_seq, speed_seq = seq.spawn(2)
+        self.config = config
+        self._probe = _GroupNoise(int(n_probe), probe_seq)
+        self._speed = _GroupNoise(int(n_speed), speed_seq)
+
+    def set_config(self, config: NoiseConfig) -> None:
+        """Change the noise levels from the next sample on; the random streams continue."""
+        if not isinstance(config, NoiseConfig):
+            raise NoiseConfigError(f"config must be a NoiseConfig, got {type(config).__name__}")
+        self.config = config
+
+    @staticmethod
+    def _check_n(n) -> int:
+        if int(n) != n or n < 0:
+            raise NoiseConfigError(f"n (number of samples) must be an integer >= 0, got {n!r}")
+        return int(n)
+
+    def probe(self, n: int) -> np.ndarray:
+        """Next ``n`` samples of probe noise, shape (n_probe, n), m."""
+        c = self.config
+        return self._probe.generate(self._check_n(n), c.probe_white_m, c.probe_ar_m, c.ar_coefficients)
+
+    def speed(self, n: int) -> np.ndarray:
+        """Next ``n`` samples of speed noise, shape (n_speed, n), rad/s."""
+        c = self.config
+        return self._speed.generate(self._check_n(n), c.speed_white_rad_s, c.speed_ar_rad_s, c.ar_coefficients)
