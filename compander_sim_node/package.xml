@@ -17,6 +17,7 @@
   <depend>rcl_interfaces</depend>
   <depend>compander_interfaces</depend>
   <depend>compander_model</depend>
+  <exec_depend>ament_index_python</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

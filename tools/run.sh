@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The main job with a useful default (placeholder until the ROS node's run replaces it):
-# set up the venv (fast when done), then a 2 s model run written to bags/quick_run.npz.
-# Extra arguments are passed to `python -m compander_model simulate`.
+# The main job: set up the venv (fast when done), then tools/demo_run.py: a 20 s real-time run of the simulator
+# node recorded to bags/demo_<UTC time>/, a pinion-2 imbalance injected at 5 s and cleared at 15 s through the
+# node's services, then a summary of the bag (counts, fault timeline, pinion-2 1X amplitude).
+# Arguments go to tools/demo_run.py: --duration S --fault-at S --clear-at S --out-dir DIR --domain-id N --no-record
 set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$REPO"
@@ -9,4 +10,4 @@ bash tools/setup_venv.sh
 # shellcheck disable=SC1091
 source tools/ros_env.sh
 mkdir -p bags
-exec python -m compander_model simulate --duration 2 --out bags/quick_run.npz "$@"
+exec python tools/demo_run.py "$@"

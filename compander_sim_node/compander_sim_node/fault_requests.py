@@ -1,0 +1,47 @@
+"""Checks of inject/clear requests that only the service layer can make, and the 'what is allowed' hint.
+
+compander_model validates kind, target, parameter names, finiteness and ranges (FaultError); the node adds
+the checks of the request's shape (one value per name, no name twice, an active id to clear) and appends
+the allowed targets and ranges of the kind to every refusal.
+"""
+
+from __future__ import annotations
+
+from compander_model.faults import allowed_text
+
+from compander_model import FAULT_KINDS, FaultSpec
+
+
+class RequestError(ValueError):
+    """A service request that must be answered with success = false."""
+
+
+def allowed_hint(kind_name: str) -> str:
+    """'allowed: imbalance: targets ...; amount_kg_m (0, 1] kg m, ...' or the list of kinds."""
+    if kind_name in FAULT_KINDS:
+        return f"allowed: {allowed_text(kind_name)}"
+    return f"allowed kinds: {', '.join(FAULT_KINDS)}"
+
+
+def build_spec(kind_name: str, target: str, names, values) -> FaultSpec:
+    """FaultSpec for a request whose parameter lists are well formed; RequestError otherwise."""
+    names, values = list(names), list(values)
+    if len(names) != len(values):
+        raise RequestError(
+            f"parameter_names has {len(names)} entries but parameter_values has {len(values)}; "
+            "give exactly one value per name"
+        )
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        raise RequestError(f"parameter(s) {', '.join(duplicates)} given more than once; give each name once")
+    return FaultSpec(kind_name, target, dict(zip(names, (float(v) for v in values), strict=True)))
+
+
+def check_clear(sim, fault_id: int, clear_all: bool) -> None:
+    """RequestError unless the request clears all faults or names an active one."""
+    if clear_all:
+        return
+    ids = [rec.id for rec in sim.active_faults]
+    if fault_id not in ids:
+        allowed = ", ".join(str(i) for i in ids) if ids else "none (no fault is active)"
+        raise RequestError(f"fault {fault_id} is not active; active fault ids: {allowed}")

@@ -1,0 +1,88 @@
+"""Node parameters -> compander_model objects (the only place that knows the model's constructor)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from compander_model.noise import NoiseConfig
+
+import compander_model
+from compander_model import FaultError, Simulator, load_parameters, parse_fault
+
+
+class ConfigError(ValueError):
+    """A start-up parameter the simulator cannot run with (the node exits with status 2)."""
+
+
+def make_noise(values: dict) -> NoiseConfig | None:
+    """NoiseConfig from the node's noise levels (the model's default AR coefficients); None if all zero."""
+    config = NoiseConfig(
+        probe_white_m=values["probe_noise_m"],
+        probe_ar_m=values["probe_ar_noise_m"],
+        speed_white_rad_s=values["speed_noise_rad_s"],
+        speed_ar_rad_s=values["speed_ar_noise_rad_s"],
+    )
+    return None if config.is_silent else config
+
+
+def parse_initial_faults(entries) -> list:
+    specs = []
+    for i, text in enumerate(entries):
+        try:
+            specs.append(parse_fault(text))
+        except ValueError as exc:
+            raise ConfigError(f"initial_faults[{i}] = {text!r}: {exc}") from None
+    return specs
+
+
+def build_simulator(values: dict) -> Simulator:
+    """The Simulator the parameters describe; ConfigError (naming the parameter) if the model refuses."""
+    path = values["model_params_file"] or None
+    try:
+        model_params = load_parameters(path)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"model_params_file = {path!r}: {exc}") from None
+    faults = parse_initial_faults(values["initial_faults"])
+    try:
+        return Simulator(
+            params=model_params,
+            fs_hz=values["fs_hz"],
+            speed_setpoint_hz=values["speed_setpoint_hz"],
+            start=values["start_mode"],
+            noise=make_noise(values),
+            seed=values["seed"],
+            faults=faults,
+            probe_output=values["probe_output"],
+        )
+    except FaultError as exc:
+        raise ConfigError(f"initial_faults: {exc}") from None
+    except ValueError as exc:
+        raise ConfigError(f"simulator refused the parameters: {exc}") from None
+
+
+def run_description(values: dict, sim) -> dict[str, str]:
+    """Run configuration for the bag's custom_data (strings only)."""
+    path = values["model_params_file"]
+    packaged = Path(compander_model.__file__).parent / "data" / "compander.toml"
+    source = Path(path) if path else packaged
+    text = source.read_text() if source.is_file() else ""
+    return {
+        "node_parameters": json.dumps(values, sort_keys=True),
+        "fs_hz": repr(sim.fs_hz),
+        "seed": str(values["seed"]),
+        "probe_unit": sim.probe_unit,
+        "model_params_file": str(source),
+        "model_params_toml": text,
+    }
+
+
+def fault_timeline(sim) -> dict[str, str]:
+    """Fault timeline for the bag metadata record: one JSON entry per event, keyed by order."""
+    out = {}
+    for i, ev in enumerate(sim.fault_timeline):
+        rec = ev.record
+        entry = {"sample_index": ev.sample_index, "action": ev.action, "id": rec.id, "kind": rec.kind}
+        entry.update(target=rec.target, params=dict(rec.params))
+        out[f"{i:06d}"] = json.dumps(entry, sort_keys=True)
+    return out
