@@ -1,0 +1,438 @@
+"""Replay a rosbag2 MCAP bag (ours, or one ``ros2 bag record -s mcap`` wrote) with its original timing.
+
+    replay BAG [--rate F] [--loop] [--topics T ...] [--start-offset S] [--clock | --no-clock]
+               [--clock-rate HZ] [--wait-subscribers N] [--wait-timeout S] [--delay S]
+
+Everything is checked before the first publisher exists: the path, metadata.yaml, every file's index and
+every chunk (CRC, decompression, message counts), the topics asked for, and that each type is importable.
+A bad input gets one line on stderr and exit status 2; nothing is published.
+
+Messages are republished as recorded (the serialized CDR bytes, ``publish_raw``), each at
+``start + (log_time - t0) / rate`` on the monotonic clock, so the schedule does not drift; a reader thread
+loads and decompresses chunks ahead of the schedule. With ``--clock``
+(default) ``/clock`` carries the bag time at ``--clock-rate`` Hz and a recorded ``/clock`` topic is not
+replayed. Topics recorded transient-local (the fault state) also get, at a start offset, the last message
+before the offset. SIGINT / SIGTERM stop the replay cleanly (exit status 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import queue
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import bag_tools as bt
+
+PROG = "replay"
+NODE_NAME = "compander_replay"
+CLOCK_TOPIC = "/clock"
+NS = 1_000_000_000
+LOOKAHEAD = 500  # messages read ahead of the schedule (~2 s at the defaults)
+_END = object()
+SWITCH_INTERVAL_S = 0.0005  # GIL hand-over to the publishing thread while the reader parses a chunk
+SPIN_S = 0.0015  # busy-wait this close to a message's due time instead of sleeping
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit status 2
+        raise SystemExit(_fail(message))
+
+
+def _fail(message: str) -> int:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _rate(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid rate {text!r}: expected a number > 0") from None
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"invalid rate {text!r}: must be finite and > 0")
+    return v
+
+
+def _nonneg(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid value {text!r}: expected a number >= 0") from None
+    if not math.isfinite(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"invalid value {text!r}: must be finite and >= 0")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="Replay a rosbag2 MCAP bag with its original timing.")
+    p.add_argument("bag", help="bag directory (with metadata.yaml) or a single .mcap file")
+    p.add_argument("--rate", type=_rate, default=1.0, help="rate factor (default 1)")
+    p.add_argument("--loop", action="store_true", help="play again from the start when done")
+    p.add_argument("--topics", nargs="+", metavar="T", help="replay only these topics")
+    p.add_argument("--start-offset", type=_nonneg, default=0.0, metavar="S", help="skip the first S seconds")
+    p.add_argument("--clock", action=argparse.BooleanOptionalAction, default=True, help="publish /clock")
+    p.add_argument("--clock-rate", type=_rate, default=100.0, metavar="HZ", help="/clock rate (default 100)")
+    p.add_argument("--wait-subscribers", type=int, default=0, metavar="N", help="wait for N subscribers/topic")
+    p.add_argument("--wait-timeout", type=_nonneg, default=10.0, metavar="S", help="max wait for subscribers")
+    p.add_argument("--delay", type=_nonneg, default=0.0, metavar="S", help="sleep S seconds before playing")
+    return p
+
+
+# ------------------------------------------------------------------------------------- validation
+
+
+@dataclass
+class Topic:
+    name: str
+    type: str
+    qos: list[dict[str, Any]]
+    count: int = 0
+    msg_class: Any = None
+
+
+@dataclass
+class Plan:
+    bag: Path
+    files: list[Path]
+    topics: dict[str, Topic]
+    start_ns: int
+    end_ns: int
+    offset_ns: int
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def latched(self) -> set[str]:
+        return {t.name for t in self.topics.values() if any(q.get("durability") == "transient_local" for q in t.qos)}
+
+
+def _open_summary(path: Path) -> Any:
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    try:
+        f = open(path, "rb")  # noqa: SIM115 - closed right below
+    except OSError as exc:
+        raise bt.BagError(f"{path}: cannot open: {exc.strerror}") from None
+    with f:
+        try:
+            reader = make_reader(f)
+        except (McapError, ValueError, EOFError) as exc:
+            raise bt.BagError(f"{path}: not an MCAP file ({type(exc).__name__})") from None
+        try:
+            summary = reader.get_summary()
+        except Exception:  # noqa: BLE001 - any failure here means the file's end is missing or broken
+            summary = None
+        if summary is None or summary.statistics is None:
+            raise bt.BagError(
+                f"{path.name}: no summary/index (truncated or still being written); rebuild it with: "
+                f"python -m compander_sim_node.bag_tools reindex {path.parent}"
+            )
+        return summary
+
+
+def _check_chunks(path: Path, summary: Any) -> None:
+    """Decompress every chunk once, checking CRCs and per-channel message counts against the summary."""
+    from mcap.reader import make_reader
+
+    counts: dict[int, int] = {}
+    try:
+        with open(path, "rb") as f:
+            for _schema, channel, _msg in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
+                counts[channel.id] = counts.get(channel.id, 0) + 1
+    except Exception as exc:  # noqa: BLE001 - corrupt chunk data of any kind
+        raise bt.BagError(f"{path.name}: corrupt data ({type(exc).__name__}: {str(exc)[:120]})") from None
+    expected = {k: v for k, v in summary.statistics.channel_message_counts.items() if v}
+    if counts != expected:
+        raise bt.BagError(f"{path.name}: message counts do not match its index (corrupt file)")
+
+
+def _import_type(type_name: str) -> Any:
+    pkg, ns, name = bt.split_type_name(type_name)
+    try:
+        return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+    except (ImportError, AttributeError):
+        raise bt.BagError(f"message type {type_name} is not importable (is {pkg} installed and sourced?)") from None
+
+
+def open_bag(bag: str, topics: list[str] | None = None, start_offset_s: float = 0.0, clock: bool = True) -> Plan:
+    """Validate ``bag`` completely and return what to play. Raises BagError (one-line message)."""
+    bt.ensure_zstd()
+    path = Path(bag)
+    if not path.exists():
+        raise bt.BagError(f"{bag}: no such file or directory")
+    meta: dict[str, Any] | None = None
+    if path.is_dir():
+        meta = bt.read_metadata(path)
+        files = bt.bag_files(path, meta)
+    elif path.suffix == ".mcap":
+        files = [path]
+    else:
+        raise bt.BagError(f"{bag}: not a bag (expected a bag directory or a .mcap file)")
+    found: dict[str, Topic] = {}
+    start, end, total = None, None, 0
+    for f in files:
+        summary = _open_summary(f)
+        for cid, ch in summary.channels.items():
+            schema = summary.schemas.get(ch.schema_id)
+            if schema is None or schema.encoding != "ros2msg" or ch.message_encoding != "cdr":
+                raise bt.BagError(f"{f.name}: topic {ch.topic} is not ROS 2 CDR data (ros2msg schema, cdr)")
+            t = found.setdefault(
+                ch.topic,
+                Topic(ch.topic, schema.name, bt.parse_qos_profiles(ch.metadata.get("offered_qos_profiles", ""))),
+            )
+            if t.type != schema.name:
+                raise bt.BagError(f"topic {ch.topic} changes type between files ({t.type}, {schema.name})")
+            t.count += summary.statistics.channel_message_counts.get(cid, 0)
+        st = summary.statistics
+        total += st.message_count
+        if st.message_count:
+            start = st.message_start_time if start is None else min(start, st.message_start_time)
+            end = st.message_end_time if end is None else max(end, st.message_end_time)
+        _check_chunks(f, summary)
+    if meta is not None and int(meta.get("message_count", total)) != total:
+        raise bt.BagError(
+            f"{bag}: metadata.yaml says {meta.get('message_count')} messages, the files hold {total} "
+            "(rebuild it with: python -m compander_sim_node.bag_tools reindex BAG)"
+        )
+    if meta is not None:  # QoS from metadata.yaml where a channel carries none
+        for entry in meta.get("topics_with_message_count") or []:
+            tm = entry["topic_metadata"]
+            if tm["name"] in found and not found[tm["name"]].qos:
+                found[tm["name"]].qos = bt.parse_qos_profiles(tm.get("offered_qos_profiles"))
+    notes = []
+    if topics:
+        wanted = [t if t.startswith("/") else "/" + t for t in topics]
+        unknown = [t for t in wanted if t not in found]
+        if unknown:
+            raise bt.BagError(f"unknown topic(s) {', '.join(unknown)}; the bag has: {', '.join(sorted(found))}")
+        found = {t: found[t] for t in wanted}
+    if clock and CLOCK_TOPIC in found:
+        del found[CLOCK_TOPIC]
+        notes.append("the recorded /clock is not replayed: /clock is generated (use --no-clock to replay it)")
+    if not found:
+        raise bt.BagError(f"{bag}: nothing to replay (no topics)")
+    if start is None or not any(t.count for t in found.values()):
+        raise bt.BagError(f"{bag}: the bag holds no messages")
+    for t in found.values():
+        t.msg_class = _import_type(t.type)
+    offset_ns = round(start_offset_s * NS)
+    if offset_ns > end - start:
+        raise bt.BagError(f"start offset {start_offset_s:g} s is beyond the bag's duration {(end - start) / NS:g} s")
+    return Plan(path, files, found, start, end, offset_ns, notes)
+
+
+# ------------------------------------------------------------------------------------------ playing
+
+
+def iter_messages(plan: Plan):
+    """(topic, log_time_ns, data) of the selected topics in log-time order, file after file."""
+    from mcap.reader import make_reader
+
+    names = list(plan.topics)
+    for f in plan.files:
+        with open(f, "rb") as fh:
+            for _schema, channel, msg in make_reader(fh).iter_messages(topics=names, log_time_order=True):
+                yield channel.topic, msg.log_time, msg.data
+
+
+class Player:
+    def __init__(self, node: Any, plan: Plan, rate: float, clock: bool, clock_rate: float, stop: threading.Event):
+        from rosgraph_msgs.msg import Clock
+
+        self.node, self.plan, self.rate, self.stop = node, plan, rate, stop
+        self.pubs = {t.name: node.create_publisher(t.msg_class, t.name, self._qos(t)) for t in plan.topics.values()}
+        self._clock_cls = Clock
+        self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, 10) if clock else None
+        self.clock_period = 1.0 / clock_rate
+        self.published = 0
+        self.lateness: list[float] = []
+
+    @staticmethod
+    def _qos(t: Topic) -> Any:
+        from rclpy.qos import QoSProfile
+
+        if not t.qos:
+            return QoSProfile(depth=10)
+        return bt.qos_from_dict(t.qos[0])
+
+    def wait_for_subscribers(self, n: int, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while not self.stop.is_set():
+            if all(p.get_subscription_count() >= n for p in self.pubs.values()):
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.02)
+        return False
+
+    def _publish_clock(self, bag_ns: int) -> None:
+        msg = self._clock_cls()
+        msg.clock.sec, msg.clock.nanosec = divmod(int(bag_ns), NS)
+        self.clock_pub.publish(msg)
+
+    def _wait_until(self, target: float, t0_bag: int, wall0: float) -> bool:
+        """Sleep until monotonic ``target``, publishing /clock on its ticks; False if stopped."""
+        while True:
+            if self.stop.is_set():
+                return False
+            now = time.monotonic()
+            if self.clock_pub is not None and now >= self._next_tick:
+                self._publish_clock(t0_bag + round((now - wall0) * self.rate * NS))
+                self._next_tick += self.clock_period * max(1, math.ceil((now - self._next_tick) / self.clock_period))
+            if now >= target:
+                return True
+            # Sleep, but wake SPIN_S before a message is due and spin from there: a sleeping process
+            # often wakes ~1 ms late on a busy machine. /clock ticks need no such precision.
+            wake = target - SPIN_S
+            if self.clock_pub is not None:
+                wake = min(wake, self._next_tick)
+            if wake > now:
+                time.sleep(min(wake - now, 0.05))
+
+    def _reader(self, out: queue.Queue, done: threading.Event) -> None:
+        """Read the bag into ``out`` (bounded): chunk loading and decompression happen here, off the
+        publishing thread. Ends with _END, or an exception object."""
+        try:
+            for item in iter_messages(self.plan):
+                while not done.is_set():
+                    try:
+                        out.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if done.is_set():
+                    return
+            out.put(_END)
+        except Exception as exc:  # noqa: BLE001 - handed to the publishing thread
+            out.put(exc)
+
+    def play_once(self) -> bool:
+        """One pass over the bag; False if stopped. A reader thread keeps up to LOOKAHEAD messages ready."""
+        plan = self.plan
+        t0 = plan.start_ns + plan.offset_ns
+        latched = plan.latched
+        pending: dict[str, bytes] = {}
+        ahead: queue.Queue = queue.Queue(maxsize=LOOKAHEAD)
+        done = threading.Event()
+        reader = threading.Thread(target=self._reader, args=(ahead, done), name="bag-reader", daemon=True)
+        reader.start()
+        wall0 = time.monotonic()
+        self._next_tick = wall0
+        started = False
+        try:
+            while True:
+                try:
+                    item = ahead.get(timeout=0.1)
+                except queue.Empty:
+                    if self.stop.is_set():
+                        return False
+                    continue
+                if item is _END:
+                    break
+                if isinstance(item, Exception):
+                    raise item
+                topic, log_ns, data = item
+                if log_ns < t0:
+                    if topic in latched:
+                        pending[topic] = data
+                    continue
+                if not started:
+                    started = True
+                    wall0 = time.monotonic()
+                    self._next_tick = wall0
+                    for name, buf in pending.items():
+                        self.pubs[name].publish(buf)
+                        self.published += 1
+                target = wall0 + (log_ns - t0) / NS / self.rate
+                if not self._wait_until(target, t0, wall0):
+                    return False
+                self.pubs[topic].publish(data)
+                self.lateness.append(time.monotonic() - target)
+                self.published += 1
+            return not self.stop.is_set()
+        finally:
+            done.set()
+            reader.join(timeout=5)
+
+    def lateness_report(self) -> str:
+        if not self.lateness:
+            return "no messages"
+        late = sorted(self.lateness)
+        p99 = late[min(len(late) - 1, int(0.99 * len(late)))]
+        return f"publish lateness p99 {p99 * 1e3:.2f} ms, max {late[-1] * 1e3:.2f} ms"
+
+
+def _stop_event() -> threading.Event:
+    stop = threading.Event()
+
+    def handler(signum: int, frame: Any) -> None:
+        del signum, frame
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop
+
+
+def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        argv = sys.argv[1:]
+    from rclpy.utilities import remove_ros_args
+
+    ros_argv = list(argv)
+    try:
+        args = build_parser().parse_args(remove_ros_args([PROG, *argv])[1:])
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    if args.wait_subscribers < 0:
+        return _fail("--wait-subscribers must be >= 0")
+    stop = _stop_event()
+    try:
+        plan = open_bag(args.bag, args.topics, args.start_offset, args.clock)
+    except bt.BagError as exc:
+        return _fail(str(exc))
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    rclpy.init(args=[PROG, *ros_argv], signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(NODE_NAME)
+    log = node.get_logger()
+    try:
+        for note in plan.notes:
+            log.info(note)
+        player = Player(node, plan, args.rate, args.clock, args.clock_rate, stop)
+        if args.wait_subscribers and not player.wait_for_subscribers(args.wait_subscribers, args.wait_timeout):
+            if not stop.is_set():
+                log.warning(f"not every topic has {args.wait_subscribers} subscriber(s) after {args.wait_timeout:g} s")
+        if args.delay and not stop.is_set():
+            stop.wait(args.delay)
+        log.info(
+            f"replaying {sum(t.count for t in plan.topics.values())} messages on {len(plan.topics)} topics "
+            f"from {plan.bag} at rate {args.rate:g}{' (loop)' if args.loop else ''}"
+        )
+        t_play = time.monotonic()
+        while not stop.is_set():
+            if not player.play_once() or not args.loop:
+                break
+        played = time.monotonic() - t_play
+        log.info(f"published {player.published} messages in {played:.3f} s; {player.lateness_report()}")
+        return 0
+    except Exception as exc:  # noqa: BLE001 - e.g. a file changed after validation: report, no traceback
+        print(f"{PROG}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,112 @@
+"""Crash safety of recording: SIGTERM gives a complete bag, SIGKILL a readable .mcap that reindex repairs."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import typestore, wait_for
+
+pytestmark = pytest.mark.ros
+
+
+def _has_summary(path):
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            return make_reader(f).get_summary() is not None
+    except Exception:
+        return False
+
+
+def _rosbags_count(bag):
+    from rosbags.rosbag2 import Reader
+
+    store = typestore()
+    n = 0
+    with Reader(bag) as reader:
+        for conn, _t, raw in reader.messages():
+            store.deserialize_cdr(raw, conn.msgtype)
+            n += 1
+        assert n == reader.message_count
+    return n
+
+
+def _sim(ros_env, bag, **extra):
+    return ros_env.start_sim({"record": True, "record_dir": str(bag), **extra})
+
+
+def test_sigterm_and_sigkill(ros_env, tmp_path):
+    from compander_model.bag import load_bag
+    from compander_sim_node.replay import open_bag
+
+    from compander_sim_node import bag_tools as bt
+
+    term_bag, kill_bag = tmp_path / "term", tmp_path / "kill"
+    term = _sim(ros_env, term_bag)
+    kill = _sim(ros_env, kill_bag, record_compression="lz4")
+    kill_file = kill_bag / "kill_0.mcap"
+    # ~2.5 s of recorded data, then kill -9 while it writes
+    assert wait_for(lambda: kill_file.exists() and kill_file.stat().st_size > 2_000_000, 30), kill.stderr()
+    time.sleep(1.0)
+    killed_at_ns = time.time_ns()
+    os.kill(kill.pid, signal.SIGKILL)
+    kill.wait(10)
+    res = term.stop(signal.SIGTERM, timeout_s=20)
+    assert res.returncode == 0 and not res.killed, res.stderr
+
+    # SIGTERM: complete, indexed bag + metadata.yaml
+    assert _has_summary(term_bag / "term_0.mcap")
+    meta = bt.read_metadata(term_bag)
+    assert _rosbags_count(term_bag) == meta["message_count"] > 100
+
+    # SIGKILL: no metadata.yaml, no summary, but every complete chunk is readable
+    assert not (kill_bag / "metadata.yaml").exists()
+    assert not _has_summary(kill_file)
+    scan = bt.scan_mcap(kill_file)
+    assert not scan.complete and scan.good_chunks > 0
+    lost_s = (killed_at_ns - scan.end_ns) / 1e9
+    print(
+        f"\nSIGKILL: {sum(scan.counts.values())} messages in {scan.good_chunks} complete chunks; "
+        f"last recorded log time {lost_s:.3f} s before the kill"
+    )
+    assert lost_s <= 1.0, f"{lost_s:.2f} s of data lost"
+    size_before = kill_file.stat().st_size
+
+    # reindex rebuilds an indexed .mcap and metadata.yaml
+    out = subprocess.run(
+        [sys.executable, "-m", "compander_sim_node.bag_tools", "reindex", str(kill_bag)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=ros_env.env,
+    )
+    assert out.returncode == 0, out.stderr
+    assert _has_summary(kill_file) and kill_file.stat().st_size <= size_before + 100_000
+    meta = bt.read_metadata(kill_bag)
+    assert meta["message_count"] == sum(scan.counts.values()) == _rosbags_count(kill_bag)
+    assert meta["custom_data"], "run configuration not recovered"
+    plan = open_bag(str(kill_bag))  # replay's full validation passes
+    assert plan.topics
+    data = load_bag(kill_bag)
+    assert np.all(np.diff(data.sample_index) == 1) and len(data.t) > 25600
+
+
+def test_reindex_of_a_complete_bag_is_identity(node_run, tmp_path):
+    import shutil
+
+    from compander_sim_node import bag_tools as bt
+
+    bag = tmp_path / "copy"
+    shutil.copytree(node_run.bag, bag)
+    before = bt.read_metadata(bag)
+    (bag / "metadata.yaml").unlink()
+    bt.reindex(bag, log=lambda *_: None)
+    after = bt.read_metadata(bag)
+    assert after == before

@@ -1,0 +1,154 @@
+"""Replay of the recorded node run into a subscriber (this process): same messages, same order, same timing."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import ros_harness
+from conftest import FAULT_TOPIC, wait_for
+
+pytestmark = pytest.mark.ros
+
+
+def _recorded(bag):
+    """(topic, log_time_ns, bytes) of the bag in log-time order, /clock left out."""
+    from compander_sim_node.replay import iter_messages, open_bag
+
+    plan = open_bag(str(bag))
+    return plan, list(iter_messages(plan))
+
+
+def _subscribe_all(node, plan, got):
+    from rclpy.qos import QoSProfile
+
+    from compander_sim_node import bag_tools as bt
+
+    for t in plan.topics.values():
+        qos = bt.qos_from_dict(t.qos[0]) if t.qos else QoSProfile(depth=10)
+        qos.depth = max(qos.depth, 100)
+
+        def cb(raw, topic=t.name):
+            got.append((time.monotonic(), topic, bytes(raw)))
+
+        node.create_subscription(t.msg_class, t.name, cb, qos, raw=True)
+
+
+def _replay(ros_env, bag, *args):
+    return ros_env.start_process(
+        [ros_harness.executable("replay"), str(bag), "--wait-subscribers", "1", "--delay", "0.5", *args],
+        label="replay",
+    )
+
+
+def _replay_once(ros_env, node_run, plan, recorded, attempt: int) -> tuple[float, float]:
+    """Replay the whole bag into a subscriber in this process; check content, return the share of
+    inter-message intervals within 2 ms of the recorded ones and the worst interval error (s)."""
+    from rosgraph_msgs.msg import Clock
+
+    node = ros_env.create_node(f"replay_listener_{attempt}")
+    got: list[tuple[float, str, bytes]] = []
+    _subscribe_all(node, plan, got)
+    clock: list[int] = []
+    node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), 10)
+    proc = _replay(ros_env, node_run.bag)
+    ok = ros_harness.spin_until(node, lambda: len(got) >= len(recorded) or not proc.alive(), timeout_s=60)
+    ros_harness.spin_for(node, 0.3)
+    res = proc.stop()
+    assert ok and res.returncode == 0, res.stderr
+    assert len(got) == len(recorded), f"received {len(got)} of {len(recorded)}"
+    # same messages, same order on each topic (bytes: recorded ones are exact CDR; DDS may pad to 4)
+    for topic in plan.topics:
+        rec = [d for t, _ns, d in recorded if t == topic]
+        live = [d for _w, t, d in got if t == topic]
+        assert len(rec) == len(live), topic
+        for a, b in zip(rec, live, strict=True):
+            assert b[: len(a)] == a and not any(b[len(a) :]), topic
+    # /clock carried the bag time
+    assert clock and plan.start_ns <= clock[-1] <= plan.end_ns + 50_000_000
+    # timing: each arrival against the recorded log time of the same message
+    position: dict[str, int] = {}
+    rec_by_topic: dict[str, list[int]] = {}
+    for t, ns, _d in recorded:
+        rec_by_topic.setdefault(t, []).append(ns)
+    pairs = []
+    for wall, topic, _d in got:
+        k = position.get(topic, 0)
+        position[topic] = k + 1
+        pairs.append((wall, rec_by_topic[topic][k] / 1e9))
+    wall = np.array([p[0] for p in pairs])
+    log = np.array([p[1] for p in pairs])
+    err = (wall - wall[0]) - (log - log[0])
+    err -= np.median(err)
+    interval_err = np.abs(np.diff(wall) - np.diff(log))
+    late = next((ln.split("; ", 1)[-1] for ln in res.stderr.splitlines() if "lateness" in ln), "?")
+    print(
+        f"\nreplay timing (attempt {attempt}): {len(pairs)} messages over {log[-1] - log[0]:.2f} s, "
+        f"inter-message error max {interval_err.max() * 1e3:.3f} ms, p99 "
+        f"{np.percentile(interval_err, 99) * 1e3:.3f} ms; schedule error max {np.abs(err).max() * 1e3:.3f} ms; "
+        f"replay's own {late}"
+    )
+    return float(np.mean(interval_err <= 2e-3)), float(interval_err.max())
+
+
+def test_replay_same_messages_order_and_timing(ros_env, node_run):
+    """Every message, byte for byte, in order per topic; timing: >= 98 % of the inter-message intervals
+    within 2 ms of the recording and none past 20 ms. On a quiet machine all are within 2 ms; when other
+    processes load both cores a few wake-ups come late, so one more attempt is allowed for the timing
+    (the content is checked on every attempt)."""
+    plan, recorded = _recorded(node_run.bag)
+    results = []
+    for attempt in (1, 2):
+        within, worst = _replay_once(ros_env, node_run, plan, recorded, attempt)
+        results.append((within, worst))
+        if within >= 0.98 and worst < 20e-3:
+            return
+    pytest.fail(f"replay timing off in both attempts (share within 2 ms, worst interval error s): {results}")
+
+
+def test_replay_rate_offset_topics(ros_env, node_run):
+    """--rate 4 --start-offset 1 --topics probes fault_state: only those, from 1 s on, 4x as fast, and the
+    transient-local fault state in force at the offset comes first."""
+    plan, recorded = _recorded(node_run.bag)
+    offset_ns = 1_000_000_000
+    t0 = plan.start_ns + offset_ns
+    probes = [(ns, d) for t, ns, d in recorded if t == "/compander/probes" and ns >= t0]
+    faults = [(ns, d) for t, ns, d in recorded if t == FAULT_TOPIC]
+    latched_before = [d for ns, d in faults if ns < t0][-1:]
+    expected_faults = latched_before + [d for ns, d in faults if ns >= t0]
+    node = ros_env.create_node("replay_listener_2")
+    got: list[tuple[float, str, bytes]] = []
+    sub_plan = type(plan)(
+        plan.bag,
+        plan.files,
+        {k: plan.topics[k] for k in ("/compander/probes", FAULT_TOPIC)},
+        plan.start_ns,
+        plan.end_ns,
+        0,
+    )
+    _subscribe_all(node, sub_plan, got)
+    proc = _replay(
+        ros_env, node_run.bag, "--rate", "4", "--start-offset", "1", "--topics", "compander/probes", FAULT_TOPIC
+    )
+    total = len(probes) + len(expected_faults)
+    ok = ros_harness.spin_until(node, lambda: len(got) >= total or not proc.alive(), timeout_s=60)
+    ros_harness.spin_for(node, 0.3)
+    res = proc.stop()
+    assert ok and res.returncode == 0, res.stderr
+    live_probes = [(w, d) for w, t, d in got if t == "/compander/probes"]
+    live_faults = [d for _w, t, d in got if t == FAULT_TOPIC]
+    assert len(live_probes) == len(probes)
+    assert [d[: len(e)] for d, e in zip(live_faults, expected_faults, strict=True)] == expected_faults
+    span_wall = live_probes[-1][0] - live_probes[0][0]
+    span_log = (probes[-1][0] - probes[0][0]) / 1e9
+    assert span_wall == pytest.approx(span_log / 4, abs=0.02)
+
+
+def test_replay_sigint_is_clean(ros_env, node_run):
+    proc = ros_env.start_process([ros_harness.executable("replay"), str(node_run.bag), "--loop"], label="replay_loop")
+    assert wait_for(lambda: "replaying" in proc.stderr() + proc.stdout(), 20), proc.stderr()
+    time.sleep(0.5)
+    res = proc.stop()
+    assert res.returncode == 0 and not res.killed, res.stderr
+    assert "Traceback" not in res.stderr

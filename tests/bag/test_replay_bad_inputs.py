@@ -1,0 +1,176 @@
+"""Bad replay inputs: one-line error on stderr, non-zero exit, nothing published (no node was created)."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import ros_harness
+
+pytestmark = pytest.mark.ros
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bags"))
+
+
+@pytest.fixture(scope="module")
+def good_bag(tmp_path_factory):
+    from make_reference_set import record_direct
+
+    out = tmp_path_factory.mktemp("bad_inputs") / "good"
+    record_direct(
+        out,
+        0.6,
+        [(0.2, "inject", "imbalance:pinion2:2.63e-5")],
+        compression="none",
+        recorder_kwargs={"chunk_size": 64 * 1024},
+    )
+    return out
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _mcap(bag: Path) -> Path:
+    return next(bag.glob("*.mcap"))
+
+
+def _truncated(good, tmp):
+    bag = _copy(good, tmp / "truncated")
+    f = _mcap(bag)
+    os.truncate(f, int(f.stat().st_size * 0.6))
+    return [str(bag)]
+
+
+def _corrupt_chunk(good, tmp):
+    bag = _copy(good, tmp / "corrupt")
+    f = _mcap(bag)
+    data = bytearray(f.read_bytes())
+    mid = len(data) // 2
+    data[mid : mid + 64] = bytes(64)  # zeros inside a chunk: CRC mismatch
+    f.write_bytes(bytes(data))
+    return [str(bag)]
+
+
+def _random_mcap(good, tmp):
+    bag = _copy(good, tmp / "random")
+    _mcap(bag).write_bytes(os.urandom(50_000))
+    return [str(bag)]
+
+
+def _garbage_metadata(good, tmp):
+    bag = _copy(good, tmp / "garbage_meta")
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [unclosed\n  - : :\n")
+    return [str(bag)]
+
+
+def _missing_file(good, tmp):
+    bag = _copy(good, tmp / "missing_file")
+    _mcap(bag).unlink()
+    return [str(bag)]
+
+
+def _count_mismatch(good, tmp):
+    bag = _copy(good, tmp / "count_mismatch")
+    meta = bag / "metadata.yaml"
+    meta.write_text(meta.read_text().replace("\n  message_count: ", "\n  message_count: 1", 1))
+    return [str(bag)]
+
+
+def _unknown_type(good, tmp):
+    from mcap.writer import Writer
+
+    from compander_sim_node import bag_tools as bt
+
+    bag = tmp / "unknown_type"
+    bag.mkdir()
+    with open(bag / "unknown_type_0.mcap", "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("no_such_pkg/msg/Thing", "ros2msg", b"int32 x\n")
+        cid = w.register_channel("/thing", "cdr", sid, {"offered_qos_profiles": "", "topic_type_hash": ""})
+        w.add_message(cid, 10, b"\x00\x01\x00\x00\x01\x00\x00\x00", 10)
+        w.finish()
+    info = bt.FileInfo("unknown_type_0.mcap", 10, 0, 1)
+    bt.write_metadata(bag, bt.build_metadata([info], [bt.TopicInfo("/thing", "no_such_pkg/msg/Thing", [], "", 1)]))
+    return [str(bag)]
+
+
+def _plain_file(good, tmp):
+    p = tmp / "notes.txt"
+    p.write_text("not a bag\n")
+    return [str(p)]
+
+
+def _empty_dir(good, tmp):
+    p = tmp / "empty"
+    p.mkdir()
+    return [str(p)]
+
+
+CASES = {
+    "missing path": lambda g, t: [str(t / "does_not_exist")],
+    "empty directory (not a bag)": _empty_dir,
+    "plain file (not a bag)": _plain_file,
+    "garbage metadata.yaml": _garbage_metadata,
+    "listed .mcap missing": _missing_file,
+    "random bytes as .mcap": _random_mcap,
+    "truncated .mcap (no summary)": _truncated,
+    "corrupt chunk": _corrupt_chunk,
+    "metadata count mismatch": _count_mismatch,
+    "type not importable": _unknown_type,
+    "unknown topic": lambda g, t: [str(g), "--topics", "/compander/probes", "/no/such/topic"],
+    "rate 0": lambda g, t: [str(g), "--rate", "0"],
+    "rate negative": lambda g, t: [str(g), "--rate", "-2"],
+    "rate nan": lambda g, t: [str(g), "--rate", "nan"],
+    "rate not a number": lambda g, t: [str(g), "--rate", "fast"],
+    "start offset past the end": lambda g, t: [str(g), "--start-offset", "5"],
+    "negative start offset": lambda g, t: [str(g), "--start-offset", "-1"],
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_bad_replay_input(case, good_bag, tmp_path, ros_domain_env):
+    argv = CASES[case](good_bag, tmp_path)
+    out = subprocess.run(
+        [str(ros_harness.executable("replay")), *argv],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=ros_domain_env,
+    )
+    lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
+    print(f"\n{case}: exit {out.returncode}: {out.stderr.strip()}")
+    assert out.returncode != 0
+    assert len(lines) == 1 and lines[0].startswith("replay: error: "), out.stderr
+    assert "Traceback" not in out.stderr and out.stdout == ""
+    assert "replaying" not in out.stderr  # validation failed before any publisher existed
+
+
+def test_good_bag_passes_validation(good_bag):
+    from compander_sim_node.replay import open_bag
+
+    plan = open_bag(str(good_bag))
+    assert set(plan.topics) >= {"/compander/probes", "/compander/fault_state"}
+    assert not math.isnan(plan.end_ns - plan.start_ns)
+
+
+def test_reindex_rewrite_drops_a_corrupt_chunk(good_bag, tmp_path):
+    from compander_sim_node.replay import open_bag
+
+    from compander_sim_node import bag_tools as bt
+
+    total = bt.read_metadata(good_bag)["message_count"]
+    bag = Path(_corrupt_chunk(good_bag, tmp_path)[0])
+    with pytest.raises(bt.BagError, match="corrupt"):
+        open_bag(str(bag))
+    meta = bt.reindex(bag, rewrite=True, log=lambda *_: None)
+    assert 0 < meta["message_count"] < total
+    plan = open_bag(str(bag))
+    assert sum(t.count for t in plan.topics.values()) == meta["message_count"]
