@@ -34,24 +34,29 @@ def time_simulator(seconds: float, block_s: float, fs: float, noise: bool) -> fl
 
 
 def lsim_ratio(seconds: float, fs: float):
-    """Wall time of lsim vs Simulator for the same samples, and the max output difference."""
+    """Wall time of lsim vs Simulator for the same samples, and the max output difference.
+
+    lsim returns all samples in one array; the Simulator streams 0.1 s blocks (as the CLI and the node use it),
+    each compared with lsim's samples outside the timed calls and then dropped.
+    """
     sim = Simulator(fs_hz=fs, faults=FAULTS)
     x0, a, c = sim.state, sim.system_matrix(), sim.output_matrix()[:20]
     n = int(round(seconds * fs))
-    step = int(round(0.1 * fs))
-    t0 = time.perf_counter()
-    blocks = [sim.advance(min(step, n - k)) for k in range(0, n, step)]
-    ours = time.perf_counter() - t0
-    probes = np.hstack([b.probes for b in blocks])
-    speeds = np.hstack([b.speeds for b in blocks])
     sys = scipy.signal.StateSpace(a, np.zeros((a.shape[0], 1)), c, np.zeros((c.shape[0], 1)))
-    t = np.arange(n) / fs
     t0 = time.perf_counter()
-    _, y, _ = scipy.signal.lsim(sys, np.zeros(n), t, X0=x0, interp=False)
+    _, y, _ = scipy.signal.lsim(sys, np.zeros(n), np.arange(n) / fs, X0=x0, interp=False)
     theirs = time.perf_counter() - t0
-    dev_probe = np.max(np.abs(probes[8:12].T - y[:, 8:12])) / np.ptp(y[:, 8:12], axis=0).min()  # pinion 2 (imbalanced)
-    dev_speed = np.max(np.abs(speeds.T - y[:, 12:]) / np.abs(y[:, 12:]).max(axis=0))
-    return ours, theirs, float(dev_probe), float(dev_speed)
+    step, ours, setup, dev_probe, dev_speed = int(round(0.1 * fs)), 0.0, 0.0, 0.0, 0.0
+    ptp = np.ptp(y[:, 8:12], axis=0).min()  # pinion 2 (the imbalanced shaft)
+    for k in range(0, n, step):
+        t0 = time.perf_counter()
+        block = sim.advance(min(step, n - k))
+        dt = time.perf_counter() - t0
+        ours, setup = ours + dt, setup if k else dt  # the first block includes building the discretisation
+        ref = y[k : k + block.n]
+        dev_probe = max(dev_probe, float(np.max(np.abs(block.probes[8:12].T - ref[:, 8:12]))) / ptp)
+        dev_speed = max(dev_speed, float(np.max(np.abs(block.speeds.T - ref[:, 12:]) / np.abs(ref[:, 12:]))))
+    return ours, setup, theirs, dev_probe, dev_speed
 
 
 def main():
@@ -65,12 +70,14 @@ def main():
             print(
                 f"Simulator.advance block {block_s:5.2f} s, noise {'on ' if noise else 'off'}: {rtf:7.1f} x real time"
             )
-    ours, theirs, dp, ds = lsim_ratio(min(args.seconds, 10.0), args.fs)
-    print(
-        f"same {min(args.seconds, 10.0):.0f} s of outputs (0.1 s blocks): Simulator {ours:.3f} s, scipy.signal.lsim "
-        f"{theirs:.3f} s, ratio {theirs / ours:.1f}x; max |difference|: probes {dp:.1e} of the pinion-2 "
-        f"peak-to-peak, speeds {ds:.1e} of the speed"
-    )
+    for seconds in (10.0, 30.0):
+        ours, setup, theirs, dp, ds = lsim_ratio(seconds, args.fs)
+        print(
+            f"same {seconds:.0f} s of outputs (0.1 s blocks): Simulator {ours:.3f} s (first block, with the "
+            f"discretisation: {setup * 1e3:.1f} ms), scipy.signal.lsim {theirs:.3f} s: ratio {theirs / ours:.1f}x "
+            f"({theirs / (ours - setup):.1f}x without the first block); max |difference|: probes "
+            f"{dp:.1e} of the pinion-2 peak-to-peak, speeds {ds:.1e} of the speed"
+        )
 
 
 if __name__ == "__main__":

@@ -53,24 +53,30 @@ class KeyphasorDetector:
 
     def process(self, angles: np.ndarray, first_index: int):
         """angles: (n_shafts, n) own-sense angles (rad). Returns (events list, pulse array (n_shafts, n))."""
-        rel = (angles - self.angle) / (2.0 * math.pi)
-        pulse = ((rel - np.floor(rel)) * 2.0 * math.pi < self.width).astype(np.float64)
+        rel = (angles - self.angle) * (1.0 / (2.0 * math.pi))
+        turns = np.floor(rel)
+        pulse = ((rel - turns) < self.width / (2.0 * math.pi)).astype(np.float64)
+        if rel.shape[1] == 0:
+            return [], pulse
+        last = rel[:, -1].copy()
         if self._last is not None:
-            rel = np.concatenate([self._last[:, None], rel], axis=1)
+            prev_rel = np.concatenate([self._last[:, None], rel[:, :-1]], axis=1)
             base = first_index - 1
         else:
+            prev_rel = rel[:, :-1]
+            rel, turns = rel[:, 1:], turns[:, 1:]
             base = first_index
-        self._last = rel[:, -1].copy()
-        turns = np.floor(rel)
-        events = []
-        for k, shaft in enumerate(self.shafts):
-            for j in np.nonzero(turns[k, 1:] > turns[k, :-1])[0]:
-                level = turns[k, j + 1]
-                frac = (level - rel[k, j]) / (rel[k, j + 1] - rel[k, j])
-                frac = min(max(frac, 0.0), np.nextafter(1.0, 0.0))
-                idx = base + int(j)
-                events.append(KeyphasorEvent(shaft, idx, float(frac), (idx + frac) / self.fs))
-        events.sort(key=lambda e: e.time_s)
+        self._last = last
+        rows, cols = np.nonzero(turns > np.floor(prev_rel))
+        frac = (turns[rows, cols] - prev_rel[rows, cols]) / (rel[rows, cols] - prev_rel[rows, cols])
+        frac = np.clip(frac, 0.0, np.nextafter(1.0, 0.0))
+        index = base + cols
+        times = (index + frac) / self.fs
+        order = np.argsort(times, kind="stable")
+        events = [
+            KeyphasorEvent(self.shafts[r], int(i), float(f), float(t))
+            for r, i, f, t in zip(rows[order], index[order], frac[order], times[order], strict=True)
+        ]
         return events, pulse
 
     def rebase(self, shift_rad: np.ndarray):

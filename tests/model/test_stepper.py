@@ -72,9 +72,16 @@ def test_doubling_an_imbalance_doubles_its_1x_response():
 def test_block_size_does_not_change_the_samples():
     a = Simulator(fs_hz=FS, faults=[IMB])
     b = Simulator(fs_hz=FS, faults=[IMB])
-    whole = a.advance(3000).probes
-    parts = np.hstack([b.advance(n).probes for n in (1, 255, 256, 257, 1000, 1231)])
-    np.testing.assert_allclose(parts, whole, rtol=0, atol=1e-9 * np.abs(whole).max())
+    whole = a.advance(3000)
+    parts = [b.advance(n) for n in (0, 1, 255, 256, 257, 0, 1000, 1231)]
+    probes = np.hstack([p.probes for p in parts])
+    np.testing.assert_allclose(probes, whole.probes, rtol=0, atol=1e-9 * np.abs(whole.probes).max())
+    events = [e for p in parts for e in p.keyphasor_events]
+    assert [(e.shaft, e.sample_index) for e in events] == [(e.shaft, e.sample_index) for e in whole.keyphasor_events]
+    assert max(abs(e.time_s - w.time_s) for e, w in zip(events, whole.keyphasor_events, strict=True)) < 1e-12
+    for shaft, f_hz in (("bull_gear", 29.997), ("pinion1", 209.979), ("pinion2", 279.972)):
+        count = sum(e.shaft == shaft for e in events)
+        assert abs(count - f_hz * 3000 / FS) <= 1.0
 
 
 @pytest.mark.parametrize("start", ["steady", "rest"])
