@@ -34,6 +34,8 @@ from . import bag_tools as bt
 PROG = "replay"
 NODE_NAME = "compander_replay"
 CLOCK_TOPIC = "/clock"
+MIN_DEPTH = 100  # history depth of the replay publishers (see Player._qos)
+ACK_TIMEOUT_S = 2.0  # at the end, longest wait for reliable subscribers to acknowledge
 NS = 1_000_000_000
 LOOKAHEAD = 500  # messages read ahead of the schedule (~2 s at the defaults)
 _END = object()
@@ -257,11 +259,28 @@ class Player:
 
     @staticmethod
     def _qos(t: Topic) -> Any:
-        from rclpy.qos import QoSProfile
+        """The recorded (first offered) QoS; volatile topics get a history of at least MIN_DEPTH. The depth is
+        local to the publisher (not part of QoS matching), and a deeper history keeps a briefly slow reliable
+        subscriber from losing samples that keep-last would overwrite before they are acknowledged. Transient-local
+        topics (the fault state) keep their depth, so a late subscriber still gets only the last sample(s)."""
+        from rclpy.qos import DurabilityPolicy, QoSProfile
 
-        if not t.qos:
-            return QoSProfile(depth=10)
-        return bt.qos_from_dict(t.qos[0])
+        qos = bt.qos_from_dict(t.qos[0]) if t.qos else QoSProfile(depth=MIN_DEPTH)
+        if qos.durability != DurabilityPolicy.TRANSIENT_LOCAL:
+            qos.depth = max(qos.depth, MIN_DEPTH)
+        return qos
+
+    def wait_for_acks(self, timeout_s: float) -> bool:
+        """Before the publishers go away: wait until reliable subscribers have acknowledged everything sent
+        (deleting a DDS writer drops samples still in flight)."""
+        from rclpy.duration import Duration
+
+        deadline = time.monotonic() + timeout_s
+        for pub in self.pubs.values():
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                return False
+        return True
 
     def wait_for_subscribers(self, n: int, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -424,6 +443,8 @@ def main(argv: list[str] | None = None) -> int:
             if not player.play_once() or not args.loop:
                 break
         played = time.monotonic() - t_play
+        if not player.wait_for_acks(ACK_TIMEOUT_S):
+            log.warning(f"not every reliable subscriber acknowledged the last messages within {ACK_TIMEOUT_S:g} s")
         log.info(f"published {player.published} messages in {played:.3f} s; {player.lateness_report()}")
         return 0
     except Exception as exc:  # noqa: BLE001 - e.g. a file changed after validation: report, no traceback

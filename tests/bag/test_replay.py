@@ -57,7 +57,8 @@ def _replay_once(ros_env, node_run, plan, recorded, attempt: int) -> tuple[float
     ros_harness.spin_for(node, 0.3)
     res = proc.stop()
     assert ok and res.returncode == 0, res.stderr
-    assert len(got) == len(recorded), f"received {len(got)} of {len(recorded)}"
+    lost = {t: sum(r == t for r, _n, _d in recorded) - sum(g == t for _w, g, _d in got) for t in plan.topics}
+    assert len(got) == len(recorded), f"received {len(got)} of {len(recorded)}; missing per topic {lost}"
     # same messages, same order on each topic (bytes: recorded ones are exact CDR; DDS may pad to 4)
     for topic in plan.topics:
         rec = [d for t, _ns, d in recorded if t == topic]
