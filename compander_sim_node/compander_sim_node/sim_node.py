@@ -95,8 +95,8 @@ class CompanderSimNode(Node):
         try:
             sink = RecordSink.open(self.values, run_description(self.values, self.sim))
         except (RuntimeError, OSError, ValueError) as exc:
-            self.get_logger().error(f"recording disabled: {exc}")
-            return None
+            # record:=true was asked for: running without the recording would lose the run silently
+            raise ConfigError(f"record_dir / recording: {exc}") from None
         if sink is not None:
             self.get_logger().info(f"recording to {sink.path}")
         return sink

@@ -166,6 +166,7 @@ def test_sigterm_exits_cleanly(fast_sim):
         ({"start_mode": "flying"}, "start_mode"),
         ({"initial_faults": ["imbalance:pinion7:1e-5"]}, "pinion7"),
         ({"model_params_file": "/nonexistent/compander.toml"}, "model_params_file"),
+        ({"record": True, "record_dir": "/proc/compander_no_such_dir/run"}, "record_dir"),
     ],
 )
 def test_bad_startup_parameters_exit_2_with_message(ros_env, params, mention):
