@@ -1,11 +1,12 @@
 """rosbag2 (Jazzy, metadata version 9) helpers shared by the recorder, replay and the reindex command.
 
-- QoS profiles <-> the dicts rosbag2 writes (``offered_qos_profiles``);
-- a small YAML emitter and a parser for the YAML subset that ``metadata.yaml`` uses;
 - message definitions (``ros2msg`` full text with nested types, as rosbag2_storage_mcap builds it) and
   type description hashes (RIHS01) from the installed ``share/<pkg>/msg`` files;
 - building, writing and reading ``metadata.yaml``;
 - scanning an ``.mcap`` file, and rebuilding a file that lost its summary (SIGKILL) plus its ``metadata.yaml``.
+
+The QoS profile dicts are in ``bag_qos``, the YAML emitter / subset parser in ``bag_yaml``, the exact CDR
+message size in ``bag_cdr`` and ``BagError`` in ``bag_errors``.
 
 Command line::
 
@@ -19,7 +20,6 @@ import argparse
 import copy
 import hashlib
 import json
-import math
 import os
 import re
 import sys
@@ -27,23 +27,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .bag_errors import BagError
+from .bag_qos import parse_qos_profiles, qos_to_dict
+from .bag_yaml import emit_yaml, load_yaml
+
 ROS_DISTRO = "jazzy"
 METADATA_VERSION = 9
 METADATA_FILE = "metadata.yaml"
 CUSTOM_DATA_RECORD = "rosbag2_custom_data"  # MCAP metadata record: metadata.yaml's custom_data, at start
 STORAGE_ID = "mcap"
-# rmw's "infinite" duration as Fast DDS reports an unset deadline / lifespan / lease duration.
-INFINITE_SEC = 9223372036
-INFINITE_NSEC = 854775807
 DEFINITION_SEPARATOR = "=" * 80 + "\n"
 PRIMITIVE_TYPES = frozenset(
     "bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 int64 uint64 string wstring".split()
 )
 _TYPE_RE = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/(?:(msg|srv|action)/)?([A-Za-z][A-Za-z0-9_]*)$")
-
-
-class BagError(Exception):
-    """A bag (or one of its files) cannot be used; the message is one line meant for the user."""
 
 
 # ------------------------------------------------------------------------------------- zstd support
@@ -56,307 +53,6 @@ def ensure_zstd() -> bool:
     except ImportError:
         return False
     return True
-
-
-# ----------------------------------------------------------------------------------------------- QoS
-
-
-def _duration_dict(d: Any) -> dict[str, int]:
-    ns = int(d.nanoseconds) if hasattr(d, "nanoseconds") else int(d)
-    if ns <= 0 or ns >= INFINITE_SEC * 10**9 + INFINITE_NSEC:
-        return {"sec": INFINITE_SEC, "nsec": INFINITE_NSEC}
-    return {"sec": ns // 10**9, "nsec": ns % 10**9}
-
-
-def qos_to_dict(qos: Any) -> dict[str, Any]:
-    """An rclpy QoSProfile as rosbag2 v9 writes an offered profile (what rmw reports for the publisher:
-    system-default history / liveliness resolve to keep_last / automatic, unset durations to infinite)."""
-    if isinstance(qos, dict):
-        return copy.deepcopy(qos)
-
-    def name(policy: Any, default: str) -> str:
-        n = getattr(policy, "name", str(policy)).lower()
-        return default if n in ("system_default", "unknown") else n
-
-    return {
-        "history": name(qos.history, "keep_last"),
-        "depth": int(qos.depth),
-        "reliability": name(qos.reliability, "reliable"),
-        "durability": name(qos.durability, "volatile"),
-        "deadline": _duration_dict(qos.deadline),
-        "lifespan": _duration_dict(qos.lifespan),
-        "liveliness": name(qos.liveliness, "automatic"),
-        "liveliness_lease_duration": _duration_dict(qos.liveliness_lease_duration),
-        "avoid_ros_namespace_conventions": bool(qos.avoid_ros_namespace_conventions),
-    }
-
-
-_V8_HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
-_V8_RELIABILITY = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown", 4: "best_available"}
-_V8_DURABILITY = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown", 4: "best_available"}
-_V8_LIVELINESS = {0: "system_default", 1: "automatic", 3: "manual_by_topic", 4: "unknown", 5: "best_available"}
-
-
-def qos_from_dict(d: dict[str, Any]) -> Any:
-    """rclpy QoSProfile from a recorded profile (v9 strings or v8 integers); infinite durations -> unset."""
-    from rclpy.duration import Duration
-    from rclpy.qos import (
-        DurabilityPolicy,
-        HistoryPolicy,
-        LivelinessPolicy,
-        QoSProfile,
-        ReliabilityPolicy,
-    )
-
-    def policy(enum: Any, value: Any, v8: dict[int, str]) -> Any:
-        if isinstance(value, int):
-            value = v8.get(value, "system_default")
-        key = str(value).upper()
-        return enum[key] if key in enum.__members__ else enum.SYSTEM_DEFAULT
-
-    def duration(v: Any) -> Any:
-        if not isinstance(v, dict):
-            return Duration()
-        sec, nsec = int(v.get("sec", 0)), int(v.get("nsec", 0))
-        if sec >= INFINITE_SEC or sec < 0 or (sec == 0x7FFFFFFF and nsec >= 0x7FFFFFFF):
-            return Duration()
-        return Duration(seconds=sec, nanoseconds=nsec)
-
-    history = policy(HistoryPolicy, d.get("history", "keep_last"), _V8_HISTORY)
-    depth = int(d.get("depth", 10) or 10)
-    if history == HistoryPolicy.KEEP_ALL:
-        depth = max(depth, 1)
-    return QoSProfile(
-        history=history,
-        depth=depth,
-        reliability=policy(ReliabilityPolicy, d.get("reliability", "reliable"), _V8_RELIABILITY),
-        durability=policy(DurabilityPolicy, d.get("durability", "volatile"), _V8_DURABILITY),
-        deadline=duration(d.get("deadline")),
-        lifespan=duration(d.get("lifespan")),
-        liveliness=policy(LivelinessPolicy, d.get("liveliness", "automatic"), _V8_LIVELINESS),
-        liveliness_lease_duration=duration(d.get("liveliness_lease_duration")),
-        avoid_ros_namespace_conventions=bool(d.get("avoid_ros_namespace_conventions", False)),
-    )
-
-
-def parse_qos_profiles(value: Any) -> list[dict[str, Any]]:
-    """offered_qos_profiles from metadata.yaml (v9: a list; v4-v8: a YAML string) or channel metadata."""
-    if value in (None, ""):
-        return []
-    if isinstance(value, str):
-        value = load_yaml(value)
-    if not isinstance(value, list):
-        raise BagError(f"offered_qos_profiles is not a list: {value!r}")
-    return [dict(x) for x in value if isinstance(x, dict)]
-
-
-# ---------------------------------------------------------------------------------------------- YAML
-
-_PLAIN_SAFE = re.compile(r"^[A-Za-z_/][A-Za-z0-9_./\-]*$")
-_RESERVED = {"true", "false", "yes", "no", "on", "off", "null", "~", "y", "n"}
-
-
-def _scalar(v: Any) -> str:
-    if v is None:
-        return "~"
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return ".nan"
-        if math.isinf(v):
-            return ".inf" if v > 0 else "-.inf"
-        return repr(v)
-    s = str(v)
-    if _PLAIN_SAFE.match(s) and s.lower() not in _RESERVED:
-        return s
-    return json.dumps(s, ensure_ascii=True)  # a JSON string is a valid YAML double-quoted scalar
-
-
-def emit_yaml(obj: Any, indent: int = 0) -> str:
-    """Block-style YAML for dicts / lists / scalars (the layout yaml-cpp gives metadata.yaml)."""
-    return "".join(_emit(obj, indent)) or "{}\n"
-
-
-def _emit(obj: Any, ind: int) -> list[str]:
-    pad = " " * ind
-    out: list[str] = []
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            key = _scalar(str(k))
-            if isinstance(v, dict) and v:
-                out.append(f"{pad}{key}:\n")
-                out.extend(_emit(v, ind + 2))
-            elif isinstance(v, list) and v:
-                out.append(f"{pad}{key}:\n")
-                out.extend(_emit(v, ind + 2))
-            elif isinstance(v, dict | list):
-                out.append(f"{pad}{key}: {'{}' if isinstance(v, dict) else '[]'}\n")
-            else:
-                out.append(f"{pad}{key}: {_scalar(v)}\n")
-    elif isinstance(obj, list):
-        for v in obj:
-            if isinstance(v, dict | list) and v:
-                sub = _emit(v, ind + 2)
-                out.append(f"{pad}- {sub[0][ind + 2 :]}")
-                out.extend(sub[1:])
-            elif isinstance(v, dict | list):
-                out.append(f"{pad}- {'{}' if isinstance(v, dict) else '[]'}\n")
-            else:
-                out.append(f"{pad}- {_scalar(v)}\n")
-    else:
-        out.append(f"{pad}{_scalar(obj)}\n")
-    return out
-
-
-class YamlSubsetError(ValueError):
-    pass
-
-
-def _strip_comment(s: str) -> str:
-    quote = None
-    i = 0
-    while i < len(s):
-        c = s[i]
-        if quote:
-            if c == "\\" and quote == '"':
-                i += 1  # skip the escaped character
-            elif c == quote:
-                quote = None
-        elif c in "\"'" and (i == 0 or s[i - 1] in " :-[{,"):
-            quote = c
-        elif c == "#" and (i == 0 or s[i - 1] in " \t"):
-            return s[:i].rstrip()
-        i += 1
-    return s.rstrip()
-
-
-def _parse_scalar(s: str) -> Any:
-    s = s.strip()
-    if not s:
-        return None
-    if s[0] == '"':
-        try:
-            return json.loads(s)
-        except ValueError:
-            raise YamlSubsetError(f"bad double-quoted scalar {s!r}") from None
-    if s[0] == "'":
-        if len(s) < 2 or s[-1] != "'":
-            raise YamlSubsetError(f"bad single-quoted scalar {s!r}")
-        return s[1:-1].replace("''", "'")
-    if s in ("{}", "[]"):
-        return {} if s == "{}" else []
-    if s[0] == "[" and s[-1] == "]" and not re.search(r"[\[\]{}\"']", s[1:-1]):
-        return [_parse_scalar(x) for x in s[1:-1].split(",") if x.strip()]
-    if s[0] == "{" and s[-1] == "}" and not re.search(r"[\[\]{}\"']", s[1:-1]):
-        items = [x.split(":", 1) for x in s[1:-1].split(",") if x.strip()]
-        if all(len(kv) == 2 for kv in items):
-            return {k.strip(): _parse_scalar(v) for k, v in items}
-    if s[0] in "{|>&*!%@`":
-        raise YamlSubsetError(f"unsupported YAML construct {s!r}")
-    low = s.lower()
-    if low in ("~", "null"):
-        return None
-    if low in ("true", "false"):
-        return low == "true"
-    if re.fullmatch(r"[-+]?\d+", s):
-        return int(s)
-    if re.fullmatch(r"[-+]?(\d+\.\d*|\.\d+|\d+)([eE][-+]?\d+)?", s):
-        return float(s)
-    return s
-
-
-def _split_key(content: str) -> tuple[str, str] | None:
-    if content[0] in "\"'":
-        q = content[0]
-        end = content.find(q, 1)
-        while q == '"' and end > 0 and content[end - 1] == "\\":
-            end = content.find(q, end + 1)
-        if end < 0 or not content[end + 1 :].startswith(":"):
-            return None
-        return str(_parse_scalar(content[: end + 1])), content[end + 2 :]
-    m = re.match(r"^([^:#]+?):(?:\s+(.*))?$", content)
-    if not m:
-        return None
-    return m.group(1).strip(), (m.group(2) or "")
-
-
-def parse_yaml(text: str) -> Any:
-    """Parse the block-style YAML subset of rosbag2 metadata (maps, sequences, scalars, empty flow
-    collections). Raises YamlSubsetError on anything else."""
-    lines: list[list[Any]] = []
-    for raw in text.splitlines():
-        if raw.strip() in ("---", "...") or not raw.strip():
-            continue
-        if "\t" in raw[: len(raw) - len(raw.lstrip())]:
-            raise YamlSubsetError("tab indentation")
-        body = _strip_comment(raw)
-        if not body.strip():
-            continue
-        lines.append([len(body) - len(body.lstrip(" ")), body.strip()])
-    if not lines:
-        return None
-    value, i = _parse_block(lines, 0, lines[0][0])
-    if i != len(lines):
-        raise YamlSubsetError(f"unexpected content: {lines[i][1]!r}")
-    return value
-
-
-def _parse_block(lines: list[list[Any]], i: int, ind: int) -> tuple[Any, int]:
-    if lines[i][1] == "-" or lines[i][1].startswith("- "):
-        seq: list[Any] = []
-        while i < len(lines) and lines[i][0] == ind and (lines[i][1] == "-" or lines[i][1].startswith("- ")):
-            rest = lines[i][1][1:].lstrip()
-            if not rest:
-                if i + 1 < len(lines) and lines[i + 1][0] > ind:
-                    v, i = _parse_block(lines, i + 1, lines[i + 1][0])
-                else:
-                    v, i = None, i + 1
-                seq.append(v)
-                continue
-            sub_ind = ind + len(lines[i][1]) - len(rest)
-            if _split_key(rest) is not None and not rest.startswith(("[", '"', "'")) or rest.startswith("- "):
-                lines[i] = [sub_ind, rest]
-                v, i = _parse_block(lines, i, sub_ind)
-            else:
-                v, i = _parse_scalar(rest), i + 1
-            seq.append(v)
-        return seq, i
-    mapping: dict[str, Any] = {}
-    while i < len(lines) and lines[i][0] == ind and not (lines[i][1] == "-" or lines[i][1].startswith("- ")):
-        kv = _split_key(lines[i][1])
-        if kv is None:
-            if not mapping and (i + 1 == len(lines) or lines[i + 1][0] < ind):
-                return _parse_scalar(lines[i][1]), i + 1
-            raise YamlSubsetError(f"expected 'key: value', got {lines[i][1]!r}")
-        key, rest = kv
-        i += 1
-        if rest.strip():
-            mapping[key] = _parse_scalar(rest)
-        elif i < len(lines) and (
-            lines[i][0] > ind or (lines[i][0] == ind and (lines[i][1] == "-" or lines[i][1].startswith("- ")))
-        ):
-            mapping[key], i = _parse_block(lines, i, lines[i][0])
-        else:
-            mapping[key] = None
-    return mapping, i
-
-
-def load_yaml(text: str) -> Any:
-    """Own subset parser first; a full YAML parser (ruamel.yaml, which rosbags brings) if that fails."""
-    try:
-        return parse_yaml(text)
-    except YamlSubsetError as err:
-        try:
-            from ruamel.yaml import YAML
-        except ImportError:
-            raise BagError(f"cannot parse YAML ({err}) and ruamel.yaml is not installed") from None
-        try:
-            return YAML(typ="safe").load(text)
-        except Exception as exc:  # noqa: BLE001 - any parser failure is a bad file
-            raise BagError(f"invalid YAML: {str(exc).splitlines()[0]}") from None
 
 
 # ------------------------------------------------------------------------ message definitions, hashes
@@ -444,116 +140,6 @@ def type_hash(type_name: str) -> str:
         if entry.get("type_name") == full:
             return str(entry["hash_string"])
     return rihs01_from_description(data["type_description_msg"])
-
-
-# ---------------------------------------------------------------------------------- CDR message size
-
-_BASIC_SIZES = {
-    "boolean": 1,
-    "octet": 1,
-    "char": 1,
-    "int8": 1,
-    "uint8": 1,
-    "int16": 2,
-    "uint16": 2,
-    "int32": 4,
-    "uint32": 4,
-    "float": 4,
-    "int64": 8,
-    "uint64": 8,
-    "double": 8,
-}
-
-
-class _Unsupported(Exception):
-    pass
-
-
-def _str_len(s: Any) -> int:
-    return len(s) if isinstance(s, str) and s.isascii() else len(str(s).encode("utf-8"))
-
-
-def _pad(off: int, n: int, gaps: list[tuple[int, int]]) -> int:
-    p = -off % n
-    if p:
-        gaps.append((off, p))
-    return off + p
-
-
-def _size_of(t: Any, value: Any, off: int, gaps: list[tuple[int, int]]) -> int:
-    """Offset after ``value`` of rosidl type ``t`` serialized (XCDR1, as rmw_fastrtps) from ``off``;
-    alignment gaps are appended to ``gaps``."""
-    from rosidl_parser import definition as d
-
-    if isinstance(t, d.BasicType):
-        n = _BASIC_SIZES.get(t.typename)
-        if n is None:
-            raise _Unsupported(t.typename)
-        return _pad(off, n, gaps) + n
-    if isinstance(t, d.AbstractString):
-        if isinstance(t, d.AbstractWString):
-            raise _Unsupported("wstring")
-        return _pad(off, 4, gaps) + 4 + _str_len(value) + 1
-    if isinstance(t, d.NamespacedType):
-        return _struct_end(value, off, gaps)
-    if isinstance(t, d.AbstractNestedType):  # Array, UnboundedSequence, BoundedSequence
-        if not isinstance(t, d.Array):
-            off = _pad(off, 4, gaps) + 4
-        vt = t.value_type
-        n = len(value)
-        if n == 0:
-            return off
-        if isinstance(vt, d.BasicType):
-            size = _BASIC_SIZES.get(vt.typename)
-            if size is None:
-                raise _Unsupported(vt.typename)
-            return _pad(off, size, gaps) + size * n
-        for item in value:
-            off = _size_of(vt, item, off, gaps)
-        return off
-    raise _Unsupported(type(t).__name__)
-
-
-def _struct_end(msg: Any, off: int, gaps: list[tuple[int, int]]) -> int:
-    types = getattr(type(msg), "SLOT_TYPES", None)
-    if types is None:
-        raise _Unsupported(type(msg).__name__)
-    if not types:  # empty structure: rosidl's one uint8 member
-        return off + 1
-    for t, slot in zip(types, msg.__slots__, strict=False):
-        off = _size_of(t, getattr(msg, slot), off, gaps)
-    return off
-
-
-def cdr_layout(msg: Any) -> tuple[int, list[tuple[int, int]]] | None:
-    """(length incl. the 4-byte encapsulation header, alignment gaps as (offset, length) after the
-    header) of ``msg`` CDR-serialized, or None when a type is not covered."""
-    gaps: list[tuple[int, int]] = []
-    try:
-        return 4 + _struct_end(msg, 0, gaps), gaps
-    except _Unsupported:
-        return None
-
-
-def cdr_size(msg: Any) -> int | None:
-    """Length in bytes (4-byte encapsulation header included) of ``msg`` CDR-serialized, or None."""
-    layout = cdr_layout(msg)
-    return None if layout is None else layout[0]
-
-
-def clean_serialized(msg: Any, data: bytes) -> bytes:
-    """rclpy's serialize_message returns rmw's size *estimate* (an upper bound) with uninitialized bytes
-    in the tail and in the alignment gaps. Return the exact CDR bytes - the length a DDS subscriber
-    receives - with zero padding, so equal messages give equal bytes. ``data`` unchanged if the type
-    is not covered."""
-    layout = cdr_layout(msg)
-    if layout is None or layout[0] > len(data):
-        return data
-    n, gaps = layout
-    out = bytearray(memoryview(data)[:n])
-    for off, p in gaps:
-        out[4 + off : 4 + off + p] = bytes(p)
-    return bytes(out)
 
 
 # ------------------------------------------------------------------------------------------ metadata

@@ -27,6 +27,9 @@ from pathlib import Path
 from typing import Any
 
 from . import bag_tools as bt
+from .bag_cdr import clean_serialized
+from .bag_qos import qos_to_dict
+from .bag_yaml import emit_yaml
 
 COMPRESSIONS = ("none", "lz4", "zstd")
 LIBRARY = "compander_sim_node.recorder"
@@ -173,7 +176,7 @@ class BagRecorder:
             from rclpy.qos import QoSProfile
 
             qos = QoSProfile(depth=10)
-        profiles = [bt.qos_to_dict(q) for q in (qos if isinstance(qos, list | tuple) else [qos])]
+        profiles = [qos_to_dict(q) for q in (qos if isinstance(qos, list | tuple) else [qos])]
         topic = _Topic(name, full, profiles, bt.message_definition(full), bt.type_hash(full))
         self._topics[name] = topic  # visible to write() at once; the channel is registered in order
         self._call(self._register, topic)
@@ -185,7 +188,7 @@ class BagRecorder:
             from rclpy.serialization import serialize_message
 
             self._serialize = serialize_message
-        data = bt.clean_serialized(msg, self._serialize(msg))  # exact length, zero padding
+        data = clean_serialized(msg, self._serialize(msg))  # exact length, zero padding
         self.write_serialized(topic, data, log_time_ns, publish_time_ns)
 
     def write_serialized(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
@@ -321,7 +324,7 @@ class BagRecorder:
             "cdr",
             f.schema_ids[topic.type],
             {
-                "offered_qos_profiles": bt.emit_yaml(topic.qos).rstrip("\n") if topic.qos else "",
+                "offered_qos_profiles": emit_yaml(topic.qos).rstrip("\n") if topic.qos else "",
                 "topic_type_hash": topic.hash,
             },
         )
@@ -371,7 +374,7 @@ class BagRecorder:
 
     def _finish_file(self, f: _File) -> None:
         try:
-            f.writer.add_metadata("rosbag2", {"serialized_metadata": bt.emit_yaml(self._metadata_dict())})
+            f.writer.add_metadata("rosbag2", {"serialized_metadata": emit_yaml(self._metadata_dict())})
             f.writer.finish()
         finally:
             f.sink.close()

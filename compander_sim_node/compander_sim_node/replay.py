@@ -30,6 +30,8 @@ from pathlib import Path
 from typing import Any
 
 from . import bag_tools as bt
+from .bag_errors import BagError
+from .bag_qos import parse_qos_profiles, qos_from_dict
 
 PROG = "replay"
 NODE_NAME = "compander_replay"
@@ -122,18 +124,18 @@ def _open_summary(path: Path) -> Any:
     try:
         f = open(path, "rb")  # noqa: SIM115 - closed right below
     except OSError as exc:
-        raise bt.BagError(f"{path}: cannot open: {exc.strerror}") from None
+        raise BagError(f"{path}: cannot open: {exc.strerror}") from None
     with f:
         try:
             reader = make_reader(f)
         except (McapError, ValueError, EOFError) as exc:
-            raise bt.BagError(f"{path}: not an MCAP file ({type(exc).__name__})") from None
+            raise BagError(f"{path}: not an MCAP file ({type(exc).__name__})") from None
         try:
             summary = reader.get_summary()
         except Exception:  # noqa: BLE001 - any failure here means the file's end is missing or broken
             summary = None
         if summary is None or summary.statistics is None:
-            raise bt.BagError(
+            raise BagError(
                 f"{path.name}: no summary/index (truncated or still being written); rebuild it with: "
                 f"python -m compander_sim_node.bag_tools reindex {path.parent}"
             )
@@ -150,10 +152,10 @@ def _check_chunks(path: Path, summary: Any) -> None:
             for _schema, channel, _msg in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
                 counts[channel.id] = counts.get(channel.id, 0) + 1
     except Exception as exc:  # noqa: BLE001 - corrupt chunk data of any kind
-        raise bt.BagError(f"{path.name}: corrupt data ({type(exc).__name__}: {str(exc)[:120]})") from None
+        raise BagError(f"{path.name}: corrupt data ({type(exc).__name__}: {str(exc)[:120]})") from None
     expected = {k: v for k, v in summary.statistics.channel_message_counts.items() if v}
     if counts != expected:
-        raise bt.BagError(f"{path.name}: message counts do not match its index (corrupt file)")
+        raise BagError(f"{path.name}: message counts do not match its index (corrupt file)")
 
 
 def _import_type(type_name: str) -> Any:
@@ -161,7 +163,7 @@ def _import_type(type_name: str) -> Any:
     try:
         return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
     except (ImportError, AttributeError):
-        raise bt.BagError(f"message type {type_name} is not importable (is {pkg} installed and sourced?)") from None
+        raise BagError(f"message type {type_name} is not importable (is {pkg} installed and sourced?)") from None
 
 
 def open_bag(bag: str, topics: list[str] | None = None, start_offset_s: float = 0.0, clock: bool = True) -> Plan:
@@ -169,7 +171,7 @@ def open_bag(bag: str, topics: list[str] | None = None, start_offset_s: float = 
     bt.ensure_zstd()
     path = Path(bag)
     if not path.exists():
-        raise bt.BagError(f"{bag}: no such file or directory")
+        raise BagError(f"{bag}: no such file or directory")
     meta: dict[str, Any] | None = None
     if path.is_dir():
         meta = bt.read_metadata(path)
@@ -177,7 +179,7 @@ def open_bag(bag: str, topics: list[str] | None = None, start_offset_s: float = 
     elif path.suffix == ".mcap":
         files = [path]
     else:
-        raise bt.BagError(f"{bag}: not a bag (expected a bag directory or a .mcap file)")
+        raise BagError(f"{bag}: not a bag (expected a bag directory or a .mcap file)")
     found: dict[str, Topic] = {}
     start, end, total = None, None, 0
     for f in files:
@@ -185,13 +187,13 @@ def open_bag(bag: str, topics: list[str] | None = None, start_offset_s: float = 
         for cid, ch in summary.channels.items():
             schema = summary.schemas.get(ch.schema_id)
             if schema is None or schema.encoding != "ros2msg" or ch.message_encoding != "cdr":
-                raise bt.BagError(f"{f.name}: topic {ch.topic} is not ROS 2 CDR data (ros2msg schema, cdr)")
+                raise BagError(f"{f.name}: topic {ch.topic} is not ROS 2 CDR data (ros2msg schema, cdr)")
             t = found.setdefault(
                 ch.topic,
-                Topic(ch.topic, schema.name, bt.parse_qos_profiles(ch.metadata.get("offered_qos_profiles", ""))),
+                Topic(ch.topic, schema.name, parse_qos_profiles(ch.metadata.get("offered_qos_profiles", ""))),
             )
             if t.type != schema.name:
-                raise bt.BagError(f"topic {ch.topic} changes type between files ({t.type}, {schema.name})")
+                raise BagError(f"topic {ch.topic} changes type between files ({t.type}, {schema.name})")
             t.count += summary.statistics.channel_message_counts.get(cid, 0)
         st = summary.statistics
         total += st.message_count
@@ -200,7 +202,7 @@ def open_bag(bag: str, topics: list[str] | None = None, start_offset_s: float = 
             end = st.message_end_time if end is None else max(end, st.message_end_time)
         _check_chunks(f, summary)
     if meta is not None and int(meta.get("message_count", total)) != total:
-        raise bt.BagError(
+        raise BagError(
             f"{bag}: metadata.yaml says {meta.get('message_count')} messages, the files hold {total} "
             "(rebuild it with: python -m compander_sim_node.bag_tools reindex BAG)"
         )
@@ -208,26 +210,26 @@ def open_bag(bag: str, topics: list[str] | None = None, start_offset_s: float = 
         for entry in meta.get("topics_with_message_count") or []:
             tm = entry["topic_metadata"]
             if tm["name"] in found and not found[tm["name"]].qos:
-                found[tm["name"]].qos = bt.parse_qos_profiles(tm.get("offered_qos_profiles"))
+                found[tm["name"]].qos = parse_qos_profiles(tm.get("offered_qos_profiles"))
     notes = []
     if topics:
         wanted = [t if t.startswith("/") else "/" + t for t in topics]
         unknown = [t for t in wanted if t not in found]
         if unknown:
-            raise bt.BagError(f"unknown topic(s) {', '.join(unknown)}; the bag has: {', '.join(sorted(found))}")
+            raise BagError(f"unknown topic(s) {', '.join(unknown)}; the bag has: {', '.join(sorted(found))}")
         found = {t: found[t] for t in wanted}
     if clock and CLOCK_TOPIC in found:
         del found[CLOCK_TOPIC]
         notes.append("the recorded /clock is not replayed: /clock is generated (use --no-clock to replay it)")
     if not found:
-        raise bt.BagError(f"{bag}: nothing to replay (no topics)")
+        raise BagError(f"{bag}: nothing to replay (no topics)")
     if start is None or not any(t.count for t in found.values()):
-        raise bt.BagError(f"{bag}: the bag holds no messages")
+        raise BagError(f"{bag}: the bag holds no messages")
     for t in found.values():
         t.msg_class = _import_type(t.type)
     offset_ns = round(start_offset_s * NS)
     if offset_ns > end - start:
-        raise bt.BagError(f"start offset {start_offset_s:g} s is beyond the bag's duration {(end - start) / NS:g} s")
+        raise BagError(f"start offset {start_offset_s:g} s is beyond the bag's duration {(end - start) / NS:g} s")
     return Plan(path, files, found, start, end, offset_ns, notes)
 
 
@@ -265,7 +267,7 @@ class Player:
         topics (the fault state) keep their depth, so a late subscriber still gets only the last sample(s)."""
         from rclpy.qos import DurabilityPolicy, QoSProfile
 
-        qos = bt.qos_from_dict(t.qos[0]) if t.qos else QoSProfile(depth=MIN_DEPTH)
+        qos = qos_from_dict(t.qos[0]) if t.qos else QoSProfile(depth=MIN_DEPTH)
         if qos.durability != DurabilityPolicy.TRANSIENT_LOCAL:
             qos.depth = max(qos.depth, MIN_DEPTH)
         return qos
@@ -416,7 +418,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = _stop_event()
     try:
         plan = open_bag(args.bag, args.topics, args.start_offset, args.clock)
-    except bt.BagError as exc:
+    except BagError as exc:
         return _fail(str(exc))
     import rclpy
     from rclpy.signals import SignalHandlerOptions

@@ -67,14 +67,14 @@ ROSBAG2_YAML = """rosbag2_bagfile_information:
 
 
 def test_yaml_roundtrip_and_rosbag2_layout():
+    from compander_sim_node.bag_qos import parse_qos_profiles, qos_from_dict
+    from compander_sim_node.bag_yaml import emit_yaml, parse_yaml
     from ruamel.yaml import YAML
 
-    from compander_sim_node import bag_tools as bt
-
-    doc = bt.parse_yaml(ROSBAG2_YAML)
+    doc = parse_yaml(ROSBAG2_YAML)
     assert doc == YAML(typ="safe").load(ROSBAG2_YAML)
     meta = doc["rosbag2_bagfile_information"]
-    q = bt.qos_from_dict(meta["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"][0])
+    q = qos_from_dict(meta["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"][0])
     assert q.depth == 7 and q.reliability.name == "BEST_EFFORT"
     tricky = {
         "a": "multi\nline: 'q' \"d\" # not a comment",
@@ -88,10 +88,10 @@ def test_yaml_roundtrip_and_rosbag2_layout():
         "i": 1.5,
         "j": "RIHS01_ab",
     }
-    text = bt.emit_yaml(tricky)
-    assert bt.parse_yaml(text) == tricky == YAML(typ="safe").load(text)
+    text = emit_yaml(tricky)
+    assert parse_yaml(text) == tricky == YAML(typ="safe").load(text)
     # v8 bags store the QoS list as a YAML string with integer enums
-    v8 = bt.parse_qos_profiles(
+    v8 = parse_qos_profiles(
         "- history: 1\n  depth: 5\n  reliability: 2\n  durability: 1\n  deadline: {sec: 0, nsec: 0}\n"
     )
     assert v8[0]["depth"] == 5
@@ -177,27 +177,25 @@ def _messages():
 
 def test_clean_cdr_bytes_equal_an_independent_serializer():
     """Recorded bytes = exact CDR with zero padding: identical to what rosbags serializes."""
+    from compander_sim_node.bag_cdr import clean_serialized
     from rclpy.serialization import deserialize_message, serialize_message
-
-    from compander_sim_node import bag_tools as bt
 
     store = typestore()
     for msg in _messages():
         name = f"{type(msg).__module__.split('.')[0]}/msg/{type(msg).__name__}"
         raw = serialize_message(msg)
-        clean = bt.clean_serialized(msg, raw)
+        clean = clean_serialized(msg, raw)
         assert len(clean) <= len(raw) and deserialize_message(clean, type(msg)) == msg
         assert bytes(store.serialize_cdr(store.deserialize_cdr(clean, name), name)) == clean, name
 
 
 def test_waveform_decoder_matches_rclpy():
     from compander_model.bag import decode_waveform
+    from compander_sim_node.bag_cdr import clean_serialized
     from rclpy.serialization import serialize_message
 
-    from compander_sim_node import bag_tools as bt
-
     msg = _messages()[0]
-    d = decode_waveform(bt.clean_serialized(msg, serialize_message(msg)))
+    d = decode_waveform(clean_serialized(msg, serialize_message(msg)))
     assert d["channel_names"] == list(msg.channel_names) and d["first_sample_index"] == 12345
     assert np.array_equal(d["data"].ravel(), np.frombuffer(msg.data, dtype=np.float64))
 

@@ -21,12 +21,11 @@ def _recorded(bag):
 
 
 def _subscribe_all(node, plan, got):
+    from compander_sim_node.bag_qos import qos_from_dict
     from rclpy.qos import QoSProfile
 
-    from compander_sim_node import bag_tools as bt
-
     for t in plan.topics.values():
-        qos = bt.qos_from_dict(t.qos[0]) if t.qos else QoSProfile(depth=10)
+        qos = qos_from_dict(t.qos[0]) if t.qos else QoSProfile(depth=10)
         qos.depth = max(qos.depth, 100)
 
         def cb(raw, topic=t.name):

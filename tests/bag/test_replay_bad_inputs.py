@@ -162,13 +162,14 @@ def test_good_bag_passes_validation(good_bag):
 
 
 def test_reindex_rewrite_drops_a_corrupt_chunk(good_bag, tmp_path):
+    from compander_sim_node.bag_errors import BagError
     from compander_sim_node.replay import open_bag
 
     from compander_sim_node import bag_tools as bt
 
     total = bt.read_metadata(good_bag)["message_count"]
     bag = Path(_corrupt_chunk(good_bag, tmp_path)[0])
-    with pytest.raises(bt.BagError, match="corrupt"):
+    with pytest.raises(BagError, match="corrupt"):
         open_bag(str(bag))
     meta = bt.reindex(bag, rewrite=True, log=lambda *_: None)
     assert 0 < meta["message_count"] < total
