@@ -77,6 +77,8 @@ class Simulator:
         self._c = np.vstack(output_matrix(self.params))
         self._records, self._timeline, self._next_id = {}, [], 1
         self._cond = condition_from([], self.params)
+        self._cond_version = 0  # bumped on every fault change: keys the cached system matrices
+        self._systems = {}
         self._setpoint = self._checked_setpoint(
             self.params["speed.rated_bull_gear_hz"] if speed_setpoint_hz is None else speed_setpoint_hz
         )
@@ -156,6 +158,7 @@ class Simulator:
         if getattr(self, "_setpoint", 0.0) > 0.0:
             self._check_stable(cond, self._setpoint)
         self._records, self._cond, self._next_id = records, cond, self._next_id + 1
+        self._cond_version += 1
         self._timeline.append(FaultEvent(self.sample_index, "inject", record))
         self._disc = None
         return record
@@ -170,6 +173,7 @@ class Simulator:
         records = {k: r for k, r in self._records.items() if k != fault_id}
         self._timeline.append(FaultEvent(self.sample_index, "clear", self._records[fault_id]))
         self._records, self._cond = records, condition_from(records.values(), self.params)
+        self._cond_version += 1
         self._disc = None
         return self.sample_index
 
@@ -198,8 +202,16 @@ class Simulator:
         return self._x.copy()
 
     def system_matrix(self) -> np.ndarray:
-        """A of the current operating point and fault condition (x' = A x)."""
-        return system_matrix(self.params, self._cond, self._op)
+        """A of the current operating point and fault condition (x' = A x); a copy."""
+        return self._system().copy()
+
+    def _system(self) -> np.ndarray:
+        key = (self._op, self._cond_version)
+        if key not in self._systems:
+            if len(self._systems) > 8:
+                self._systems.clear()
+            self._systems[key] = system_matrix(self.params, self._cond, self._op)
+        return self._systems[key]
 
     def output_matrix(self) -> np.ndarray:
         """C (23 x N): 12 probe displacements (m), 8 own-sense speeds (rad/s), 3 shaft angles (rad, w/o offset)."""
@@ -207,7 +219,7 @@ class Simulator:
 
     def dynamics(self, t: float, x: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
         """x' = A x + B u at the current operating point; u = extra generalised forces (20,), N and N m."""
-        dx = self.system_matrix() @ x
+        dx = self._system() @ x
         if u is not None:
             dx += input_matrix(self.params, self._cond, self._op) @ np.asarray(u, dtype=float)
         return dx
@@ -259,12 +271,11 @@ class Simulator:
             self._disc = self._discretization()
 
     def _discretization(self) -> Discretization:
-        key = (self._op, id(self._cond))
+        key = (self._op, self._cond_version)
         if key not in self._cache:
             if len(self._cache) > 8:
                 self._cache.clear()
-            a = system_matrix(self.params, self._cond, self._op)
-            self._cache[key] = Discretization(a, self._c, 1.0 / self.fs_hz, self._chunk)
+            self._cache[key] = Discretization(self._system(), self._c, 1.0 / self.fs_hz, self._chunk)
         return self._cache[key]
 
     def _sync_exosystem(self) -> None:

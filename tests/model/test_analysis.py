@@ -1,6 +1,5 @@
 """Tests of compander_model.analysis against synthetic signals with known answers."""
 
-import importlib.util
 import math
 from typing import NamedTuple
 
@@ -19,7 +18,6 @@ from compander_model.analysis import (
 )
 
 FS = 25_600.0
-HAS_MODAL = importlib.util.find_spec("compander_model.modal") is not None
 
 
 # ---------------------------------------------------------------- amplitude spectrum
@@ -293,7 +291,6 @@ def test_probe_vectors_to_orbit_pipeline():
 # ---------------------------------------------------------------- Campbell
 
 
-@pytest.mark.skipif(not HAS_MODAL, reason="compander_model.modal (lead's model core) not available yet")
 def test_campbell_matches_modal_modes():
     from compander_model import load_parameters, modal
 
@@ -310,8 +307,6 @@ def test_campbell_matches_modal_modes():
 
 
 def test_campbell_rejects_bad_n_modes():
-    if not HAS_MODAL:
-        pytest.skip("compander_model.modal (lead's model core) not available yet")
     with pytest.raises(ValueError, match="n_modes"):
         campbell(None, [10.0], n_modes=0)
 

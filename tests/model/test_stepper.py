@@ -89,3 +89,19 @@ def test_same_seed_same_output(start):
     a = Simulator(start=start, faults=[IMB]).advance(2000)
     b = Simulator(start=start, faults=[IMB]).advance(2000)
     assert np.array_equal(a.probes, b.probes) and np.array_equal(a.speeds, b.speeds)
+
+
+def test_cached_system_follows_every_fault_change():
+    from compander_model.faults import condition_from
+    from compander_model.statespace import system_matrix
+
+    sim = Simulator(fs_hz=FS)
+    for k in range(12):
+        rec = sim.inject(FaultSpec("imbalance", "pinion1", {"amount_kg_m": (k + 1) * 1e-5}))
+        sim.advance(64)
+        expected = system_matrix(sim.params, condition_from(sim.active_faults, sim.params), sim.operating_point)
+        assert np.array_equal(sim.system_matrix(), expected)
+        sim.clear(rec.id)
+        sim.advance(64)
+        healthy = system_matrix(sim.params, condition_from([], sim.params), sim.operating_point)
+        assert np.array_equal(sim.system_matrix(), healthy)
