@@ -88,7 +88,7 @@ def record_direct(
 
     probes = WaveformPacker("probes", sim.probe_channels, [sim.probe_unit] * 12, fs_hz)
     speeds = WaveformPacker("torsional_speeds", sim.speed_channels, ["rad/s"] * 8, fs_hz)
-    pulse_names = [f"{s}_keyphasor" for s in sim.keyphasor_shafts]
+    pulse_names = [f"keyphasor_{s}" for s in sim.keyphasor_shafts]
     pulse = WaveformPacker("keyphasor_pulse", pulse_names, ["1"] * len(pulse_names), fs_hz)
     joints = JointStateDecimator([c.removesuffix("_speed") for c in sim.speed_channels], fs_hz, 50.0)
     block_n = max(1, round(block_s * fs_hz))

@@ -105,7 +105,7 @@ class CompanderSimNode(Node):
         sim = self.sim
         self._probes = WaveformPacker("probes", sim.probe_channels, [sim.probe_unit] * 12, fs)
         self._speeds = WaveformPacker("torsional_speeds", sim.speed_channels, ["rad/s"] * 8, fs)
-        pulse_names = [f"{s}_keyphasor" for s in sim.keyphasor_shafts]
+        pulse_names = [f"keyphasor_{s}" for s in sim.keyphasor_shafts]
         self._pulse = WaveformPacker("keyphasor_pulse", pulse_names, ["1"] * len(pulse_names), fs)
         joints = [c.removesuffix("_speed") for c in sim.speed_channels]
         self._joints = JointStateDecimator(joints, fs, self.values["joint_state_rate_hz"])

@@ -189,3 +189,11 @@ def test_npz_export(node_run, tmp_path):
         events = json.loads(str(z["fault_timeline"]))
         assert [e["action"] for e in events] == ["inject", "clear"]
         assert json.loads(str(z["meta_json"]))["fs_hz"] == 25600.0
+        bag_keys = set(z.files)
+    # the same layout as `compander-model simulate` writes (the bag adds `sample_index`)
+    from compander_model.cli import main as cli_main
+
+    sim_out = tmp_path / "sim.npz"
+    assert cli_main(["simulate", "--duration", "0.05", "--fault", "imbalance:pinion2:1e-5", "--out", str(sim_out)]) == 0
+    with np.load(sim_out) as z:
+        assert set(z.files) <= bag_keys, sorted(set(z.files) - bag_keys)
