@@ -528,18 +528,6 @@ def run_simulate(args) -> int:
 # ------------------------------------------------------------------------------------------ modes
 
 
-def _dominant_dofs(result, count: int) -> list[str]:
-    shapes = np.asarray(getattr(result, "shapes", None))
-    names = list(getattr(result, "dof_names", []) or [])
-    if shapes.ndim != 2 or not names:
-        return [""] * count
-    if shapes.shape[0] != len(names):
-        shapes = shapes.T
-    if shapes.shape[0] != len(names):
-        return [""] * count
-    return [names[int(np.argmax(np.abs(shapes[:, k])))] for k in range(min(count, shapes.shape[1]))]
-
-
 def run_modes(args) -> int:
     from . import modal
 
@@ -549,7 +537,7 @@ def run_modes(args) -> int:
     freq = np.asarray(result.freq_hz, dtype=float)
     zeta = np.asarray(result.damping_ratio, dtype=float)
     count = min(args.n, freq.size)
-    dominant = _dominant_dofs(result, count) + [""] * count
+    dominant = [modal.dominant_dofs(result, k, 1)[0] for k in range(count)]
     faults = ", ".join(_spec_text(s) for s in args.fault) or "none"
     print(f"Modes at bull-gear speed {speed_hz:.3f} Hz, faults: {faults}")
     print(f"{'#':>3}  {'freq_hz':>12}  {'damping_ratio':>13}  dominant_dof")

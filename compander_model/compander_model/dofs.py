@@ -5,7 +5,7 @@ theta_Exp}. ``alpha`` is the tilt about the y axis (x(z) = x + alpha z) and ``be
 (y(z) = y - beta z), as in paper Eqs. (10)-(21). All theta are measured about +z in one common frame.
 """
 
-from .params import INERTIAS, SHAFTS
+from .params import SHAFTS
 
 LATERAL = ("x", "y", "alpha", "beta")
 GEAR_DOFS = LATERAL + ("theta",)
@@ -53,13 +53,6 @@ STATE_NAMES = (
     + tuple(f"exo.{s}.{f}" for s in SHAFTS for f in ("cos", "sin"))
     + ("exo.one",)
 )
-
-
-def theta(inertia: str) -> int:
-    """Index in q of the angle of lumped inertia ``inertia``."""
-    if inertia not in INERTIAS:
-        raise KeyError(inertia)
-    return INDEX[f"{inertia}.theta"]
 
 
 def lateral(shaft: str) -> list:

@@ -9,7 +9,7 @@ import numpy as np
 import scipy.linalg
 
 from .dofs import DOF_NAMES, N_DOF
-from .faults import FaultRecord, FaultSpec, condition_from, fault_defaults, validate_fault
+from .faults import FaultRecord, condition_from, fault_defaults, validate_fault
 from .model import OperatingPoint, build_assembly
 from .statespace import mechanical_matrix
 
@@ -58,6 +58,3 @@ def dominant_dofs(result: ModalResult, mode: int, count: int = 3) -> list:
     """Names of the ``count`` DOFs with the largest participation in ``mode`` (by |shape|)."""
     amp = np.abs(result.shapes[:, mode])
     return [result.dof_names[i] for i in np.argsort(amp)[::-1][:count]]
-
-
-__all__ = ["ModalResult", "modes", "dominant_dofs", "FaultSpec"]

@@ -78,8 +78,3 @@ class KeyphasorDetector:
             for r, i, f, t in zip(rows[order], index[order], frac[order], times[order], strict=True)
         ]
         return events, pulse
-
-    def rebase(self, shift_rad: np.ndarray):
-        """Account for a shift subtracted from the angles (keeps crossing detection continuous)."""
-        if self._last is not None:
-            self._last = self._last - shift_rad / (2.0 * math.pi)

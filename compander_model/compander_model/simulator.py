@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._blas import single_thread
-from .dofs import DOF_NAMES, I_EXO, I_PI, I_Q, N_DOF, ROTATION_SENSE
+from .dofs import I_EXO, I_PI, I_Q, INDEX, N_DOF, ROTATION_SENSE
 from .errors import ParameterError, UnstableModelError
 from .faults import FaultEvent, FaultRecord, FaultSpec, condition_from, fault_defaults, validate_fault
 from .gear_mesh import mesh_stiffness_N_m
@@ -24,6 +24,9 @@ from .validate import in_range
 SPEED_CHANNELS = tuple(f"{i}_speed" for i in INERTIAS)
 MAX_FS_HZ = 1.0e6
 REBASE_RAD = 2.0 * math.pi * 1000.0
+V_MOTOR = N_DOF + INDEX["motor.theta"]  # state index of the motor speed
+V_BULL = N_DOF + INDEX["bull_gear.theta"]  # state index of the bull-gear speed
+Q_SHAFT = {s: INDEX[f"{s}.theta"] for s in SHAFTS}  # q index of each shaft's angle
 MAX_SEGMENT = 4096  # samples per stepper call: keeps the output intermediate in cache
 
 
@@ -155,7 +158,7 @@ class Simulator:
         cond = condition_from(records.values(), self.params)
         if spec.kind == "tooth_width":
             mesh_stiffness_N_m(self.params, cond.tooth_width_pct["bull_gear"], cond.tooth_width_pct[spec.target])
-        if getattr(self, "_setpoint", 0.0) > 0.0:
+        if self._setpoint > 0.0:
             self._check_stable(cond, self._setpoint)
         self._records, self._cond, self._next_id = records, cond, self._next_id + 1
         self._cond_version += 1
@@ -252,8 +255,7 @@ class Simulator:
     def _schedule(self) -> None:
         """Pick motor mode and operating point from the state; rediscretise when they change."""
         x, sp = self._x, self._setpoint
-        w_m = x[N_DOF + DOF_NAMES.index("motor.theta")]
-        w_b = x[N_DOF + DOF_NAMES.index("bull_gear.theta")]
+        w_m, w_b = x[V_MOTOR], x[V_BULL]
         mode = self._controller.mode(sp, w_m, x[I_PI])
         if abs(w_b - sp) <= self._tol and mode == 0:
             speed = sp
@@ -280,13 +282,13 @@ class Simulator:
 
     def _sync_exosystem(self) -> None:
         for shaft, (ic, is_) in I_EXO.items():
-            k = DOF_NAMES.index(f"{shaft}.theta")
+            k = Q_SHAFT[shaft]
             angle = self._x[k] + self._offset[k]
             self._x[ic], self._x[is_] = math.cos(angle), math.sin(angle)
 
     def _rebase(self) -> None:
         """Move a whole-train rigid rotation from the state into the angle offsets (keeps the state small)."""
-        k = DOF_NAMES.index("bull_gear.theta")
+        k = Q_SHAFT["bull_gear"]
         if abs(self._x[k]) < REBASE_RAD:
             return
         shift = self._x[k] * rigid_rotation(self.params)
@@ -297,8 +299,7 @@ class Simulator:
         n = y.shape[1]
         probes, speeds, angles = y[:12], y[12:20], y[20:23]
         for row, shaft in enumerate(SHAFTS):
-            k = DOF_NAMES.index(f"{shaft}.theta")
-            angles[row] += ROTATION_SENSE[shaft] * self._offset[k]
+            angles[row] += ROTATION_SENSE[shaft] * self._offset[Q_SHAFT[shaft]]
         if not self._noise_config.is_silent:
             probes += self._noise.probe(n)
             speeds += self._noise.speed(n)

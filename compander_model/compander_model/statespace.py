@@ -10,10 +10,11 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from .dofs import DOF_NAMES, I_EXO, I_ONE, I_PI, I_Q, I_V, N_DOF, N_STATE, ROTATION_SENSE, lateral
+from .dofs import DOF_NAMES, I_EXO, I_ONE, I_PI, I_V, N_DOF, N_STATE, ROTATION_SENSE, lateral
 from .model import OperatingPoint, build_assembly, constant_force, imbalance_columns, spin_rad_s
-from .params import SHAFTS
+from .params import INERTIAS, SHAFTS
 from .rotor import station_matrix
+from .sensors import probe_layout
 
 
 def mechanical_matrix(asm) -> np.ndarray:
@@ -59,8 +60,6 @@ def input_matrix(params, cond, op: OperatingPoint) -> np.ndarray:
 
 def output_matrix(params) -> tuple:
     """(C_probe 12 x N, C_speed 8 x N, C_angle 3 x N): probe displacements (m), own-sense speeds, shaft angles."""
-    from .sensors import probe_layout
-
     rows = []
     for shaft, z, angle in probe_layout(params):
         direction = np.array([np.sin(angle), np.cos(angle)])
@@ -68,8 +67,6 @@ def output_matrix(params) -> tuple:
         row[lateral(shaft)] = direction @ station_matrix(z)
         rows.append(row)
     c_probe = np.array(rows)
-    from .params import INERTIAS
-
     c_speed = np.zeros((len(INERTIAS), N_STATE))
     for k, i in enumerate(INERTIAS):
         c_speed[k, N_DOF + DOF_NAMES.index(f"{i}.theta")] = ROTATION_SENSE[i]
@@ -83,10 +80,3 @@ def eigenvalues(a: np.ndarray) -> np.ndarray:
     """Eigenvalues of the plant part (q, q', z) of an augmented system matrix."""
     n = 2 * N_DOF + 1
     return scipy.linalg.eigvals(a[:n, :n])
-
-
-def plant_slice():
-    return slice(0, 2 * N_DOF + 1)
-
-
-__all__ = ["system_matrix", "input_matrix", "output_matrix", "mechanical_matrix", "eigenvalues", "I_Q"]

@@ -36,8 +36,3 @@ def interval_text(lo, hi, lo_open=False, hi_open=False) -> str:
 def positive(name, value, error=ParameterError) -> float:
     """Return ``value`` if it is finite and > 0."""
     return in_range(name, value, 0.0, math.inf, lo_open=True, error=error)
-
-
-def non_negative(name, value, error=ParameterError) -> float:
-    """Return ``value`` if it is finite and >= 0."""
-    return in_range(name, value, 0.0, math.inf, error=error)

@@ -92,12 +92,6 @@ def cdr_layout(msg: Any) -> tuple[int, list[tuple[int, int]]] | None:
         return None
 
 
-def cdr_size(msg: Any) -> int | None:
-    """Length in bytes (4-byte encapsulation header included) of ``msg`` CDR-serialized, or None."""
-    layout = cdr_layout(msg)
-    return None if layout is None else layout[0]
-
-
 def clean_serialized(msg: Any, data: bytes) -> bytes:
     """rclpy's serialize_message returns rmw's size *estimate* (an upper bound) with uninitialized bytes
     in the tail and in the alignment gaps. Return the exact CDR bytes - the length a DDS subscriber

@@ -218,10 +218,6 @@ class BagRecorder:
             self._queue.join()
 
     @property
-    def message_counts(self) -> dict[str, int]:
-        return {t.name: t.count for t in self._topics.values()}
-
-    @property
     def files(self) -> list[Path]:
         return [f.path for f in self._files]
 
