@@ -79,3 +79,42 @@ def test_fault_timeline_leaves_memory_in_parts_and_reads_back_whole(tmp_path):
     assert record == timeline_entries(all_events)  # whole, in order, numbered across the parts
     assert [json.loads(record[key])["action"] for key in sorted(record)] == ["inject", "clear"] * 11
     assert spill.count == 22
+
+
+def _write_chunks(w: BagWriter, first: int, n: int, channels: int = 7) -> None:
+    for i in range(first, first + n):  # one chunk: one message per channel
+        for c in range(channels):
+            w.write_serialized(f"/t{c}", bytes([i % 251]) * 64, 1_000 + 10 * i + c)
+        w.flush()
+
+
+def test_chunk_index_memory_stays_flat_and_the_summary_is_whole(tmp_path):
+    """The MCAP summary needs one chunk index per chunk; mcap.Writer kept them as Python objects (~1 KB each
+    with their message-index offsets; the node closes ~6 chunks/s). Now they wait on disk: 3,000 more chunks
+    cost < 0.1 KB each of traced memory (main: ~0.9 KB each, > 2.5 MB), and the file's summary indexes every chunk."""
+    import tracemalloc
+
+    from compander_model.rosbag2.reader import read_summary
+
+    channels, warm, more = 7, 200, 3_000
+    w = BagWriter(tmp_path / "bag", "none", threaded=False, metadata_period_s=1e9)
+    for c in range(channels):
+        w.register_topic(f"/t{c}", "pkg/msg/T", [], "uint8[] data", HASH)
+    _write_chunks(w, 0, warm, channels)
+    tracemalloc.start()
+    try:
+        before = tracemalloc.take_snapshot()
+        _write_chunks(w, warm, more, channels)
+        after = tracemalloc.take_snapshot()
+    finally:
+        tracemalloc.stop()
+    grown = sum(s.size_diff for s in after.compare_to(before, "filename"))
+    assert grown < 0.1e3 * more, f"{grown / more:.0f} B of traced memory per chunk"
+    w.close()
+    summary = read_summary(w.files[0])
+    assert len(summary.chunk_indexes) == summary.statistics.chunk_count == warm + more
+    assert all(len(ci.message_index_offsets) == channels for ci in summary.chunk_indexes)
+    assert [ci.message_start_time for ci in summary.chunk_indexes[:2]] == [1_000, 1_010]
+    assert not [p for p in (tmp_path / "bag").iterdir() if p.suffix not in (".mcap", ".yaml")]  # no index file left
+    bag = open_bag(tmp_path / "bag")
+    assert [bag.topics[f"/t{c}"].message_count for c in range(channels)] == [warm + more] * channels

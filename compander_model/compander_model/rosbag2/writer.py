@@ -33,6 +33,7 @@ from __future__ import annotations
 import os
 import queue
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -89,6 +90,60 @@ class _RawSink:
         self._f.close()
 
 
+class _ChunkIndexSpill:
+    """Stands in for mcap.Writer's in-memory list of chunk indexes: each index is serialized (~130 B) at once to
+    an unnamed temporary file in the bag directory and read back, in blocks, when ``finish`` writes the
+    summary. So a file's chunk index costs no memory while recording (the list held ~1 KB of Python
+    objects per chunk: 20 MB/h at the node's rate); it goes to disk with the data, and vanishes with the
+    process (reindex rebuilds a killed file's summary)."""
+
+    BLOCK = 1 << 16
+
+    def __init__(self, directory: Path) -> None:
+        from mcap.data_stream import RecordBuilder
+
+        self._builder = RecordBuilder()
+        self._f = tempfile.TemporaryFile(dir=directory, prefix=".chunk-index-")
+        self.count = 0
+
+    def append(self, index: Any) -> None:
+        index.write(self._builder)
+        self._f.write(self._builder.end())
+        self.count += 1
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __iter__(self) -> Any:
+        """The serialized indexes, in blocks with the ``write(builder)`` of a record (all that finish uses)."""
+        self._f.flush()
+        self._f.seek(0)
+        while block := self._f.read(self.BLOCK):
+            yield _Serialized(block)
+        self._f.seek(0, os.SEEK_END)
+
+    def close(self) -> None:
+        self._f.close()
+
+
+@dataclass(frozen=True)
+class _Serialized:
+    data: bytes
+
+    def write(self, builder: Any) -> None:
+        builder.write(self.data)
+
+
+def _spill_chunk_indexes(writer: Any, directory: Path) -> _ChunkIndexSpill | None:
+    """Give ``writer`` (mcap.Writer) a ``_ChunkIndexSpill`` for its chunk index list; None (the list stays,
+    and grows) when this mcap version keeps its indexes otherwise."""
+    if type(getattr(writer, "_Writer__chunk_indices", None)) is not list or writer._Writer__chunk_indices:
+        return None
+    spill = _ChunkIndexSpill(directory)
+    writer._Writer__chunk_indices = spill
+    return spill
+
+
 @dataclass
 class _Topic:
     name: str
@@ -106,6 +161,7 @@ class _File:
     path: Path
     writer: Any
     sink: _RawSink
+    index: _ChunkIndexSpill | None = None
     schema_ids: dict[str, int] = field(default_factory=dict)
     start_ns: int | None = None
     end_ns: int | None = None
@@ -374,7 +430,7 @@ class BagWriter:
             enable_data_crcs=True,
         )
         writer.start(profile="ros2", library=LIBRARY)
-        f = _File(path, writer, sink)
+        f = _File(path, writer, sink, _spill_chunk_indexes(writer, self.path))
         self._files.append(f)
         for name, data in self._metadata:
             writer.add_metadata(name, data)
@@ -445,4 +501,6 @@ class BagWriter:
             f.writer.finish()
         finally:
             f.sink.close()
+            if f.index is not None:
+                f.index.close()
             self._chunk_opened = None
