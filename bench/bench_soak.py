@@ -6,12 +6,16 @@
 One node at real_time_factor 1 recording every topic to a bag in a temporary directory, a subscriber on the
 probes (gaps), and a client that injects a fault and clears it every --period s. The node's VmRSS
 (/proc/<pid>/status) is sampled every 5 s; reported: RSS at the end of the warm-up and at the end, the
-largest deviation after warm-up, and the slope of a straight-line fit (MB/h).
+spread (max - min) after warm-up and the slope of a straight-line fit (MB/h), the RSS each minute, the load
+average (os.getloadavg, 1 min) over the run, and the issue-10 criterion: flat within --limit MB (2) after
+the warm-up. Exit status 1 when the criterion fails.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
 import sys
 import tempfile
 import time
@@ -38,6 +42,8 @@ def main() -> int:
     parser.add_argument("--warmup", type=float, default=60.0)
     parser.add_argument("--period", type=float, default=5.0, help="s between fault changes")
     parser.add_argument("--no-record", action="store_true")
+    parser.add_argument("--keep", action="store_true", help="keep the bag (a 10-min soak writes ~2.7 GB)")
+    parser.add_argument("--limit", type=float, default=2.0, help="MB: the largest RSS spread after warm-up")
     args = parser.parse_args()
 
     lease = ros_harness.claim_domain_id()
@@ -69,7 +75,7 @@ def main() -> int:
         kind="imbalance", target="pinion2", parameter_names=["amount_kg_m"], parameter_values=[2.63e-5]
     )
     t0 = time.monotonic()
-    samples, next_sample, next_change, active = [], t0, t0, False
+    samples, loads, next_sample, next_change, active = [], [], t0, t0, False
     while time.monotonic() - t0 < args.warmup + args.duration and proc.alive():
         now = time.monotonic()
         if now >= next_change:
@@ -78,6 +84,7 @@ def main() -> int:
             active, next_change = not active, next_change + args.period
         if now >= next_sample:
             samples.append((now - t0, rss_mb(proc.pid)))
+            loads.append(os.getloadavg()[0])
             next_sample += 5.0
         ros_harness.spin_for(node, 0.05)
     res = proc.stop()
@@ -89,11 +96,21 @@ def main() -> int:
     print(f"RSS at start {rss[0]:.1f} MB, after the {args.warmup:g} s warm-up {rss[after][0]:.1f} MB, at the end "
           f"{rss[-1]:.1f} MB; after warm-up min {rss[after].min():.1f} / max {rss[after].max():.1f} MB "
           f"(spread {np.ptp(rss[after]):.2f} MB), fitted slope {slope_mb_h:+.2f} MB/h over {args.duration:g} s; "
-          f"recording {'off' if args.no_record else out / 'bag'}")  # fmt: skip
+          f"recording {'off' if args.no_record else out / 'bag'}{'' if args.keep else ' (removed)'}")  # fmt: skip
+    minutes = [f"{ti / 60:.0f} min {r:.1f}" for ti, r in zip(t, rss, strict=True) if round(ti) % 60 < 5]
+    print("RSS (MB) each minute: " + ", ".join(minutes))
+    load = f"min {min(loads):.2f}, median {np.median(loads):.2f}, max {max(loads):.2f}"
+    print(f"load average (1 min) during the run: {load}")
+    spread = float(np.ptp(rss[after])) if after.any() else float("nan")
+    flat = res.returncode == 0 and spread <= args.limit
+    print(f"criterion (issue 10): RSS flat within {args.limit:g} MB after the {args.warmup:g} s warm-up: "
+          f"{'MET' if flat else 'NOT MET'} (spread {spread:.2f} MB, slope {slope_mb_h:+.2f} MB/h)")  # fmt: skip
     node.destroy_node()
     rclpy.try_shutdown()
     lease.release()
-    return 0
+    if not args.keep:
+        shutil.rmtree(out, ignore_errors=True)
+    return 0 if flat else 1
 
 
 if __name__ == "__main__":

@@ -30,6 +30,7 @@ recording stays complete) once ``queue_limit_bytes`` are queued.
 
 from __future__ import annotations
 
+import mmap
 import os
 import queue
 import sys
@@ -90,6 +91,72 @@ class _RawSink:
         self._f.close()
 
 
+class _Ring:
+    """The message bytes queued for the writer thread: copied into one anonymous mapping of ``size`` bytes
+    used as a FIFO ring (a message larger than the ring waits for an empty ring and is queued as it is).
+
+    Queued messages used to be heap ``bytes`` made by one thread and freed by another, seconds later under CPU
+    load: glibc kept the arena grown to the largest backlog seen, and the node's RSS rose in steps through
+    the run. The ring's pages past its first ``KEEP`` bytes go back to the OS whenever it empties (madvise),
+    so memory follows the backlog and returns with it. ``used`` (guarded by ``cond``): bytes held, including
+    the end of the ring skipped by a message that wrapped to the start."""
+
+    KEEP = 4 << 20  # a multiple of the page size
+
+    def __init__(self, size: int) -> None:
+        self.size = max(int(size), 1)
+        self._map = mmap.mmap(-1, self.size)
+        self._view = memoryview(self._map)
+        self.cond = threading.Condition()
+        self.used = 0
+        self._head = 0  # where the next message goes
+        self._touched = 0  # [0, _touched) may be resident
+
+    def put(self, data: bytes, failed: Callable[[], bool]) -> tuple[int, int, int, bytes | None]:
+        """Wait for room (back-pressure), copy ``data`` in; the slot (start, size, skipped, own bytes) for
+        ``get`` and ``release``. WriterError once ``failed()`` (the writer thread stopped)."""
+        n = len(data)
+        with self.cond:
+            while True:
+                if failed():
+                    raise WriterError("recording failed while waiting for the writer thread")
+                if n > self.size:
+                    if not self.used:
+                        self.used = n
+                        return 0, n, 0, bytes(data)
+                else:
+                    start, skip = (self._head, 0) if self._head + n <= self.size else (0, self.size - self._head)
+                    if self.used + skip + n <= self.size:
+                        self.used += skip + n
+                        self._head = start + n
+                        self._touched = max(self._touched, self._head)
+                        break
+                self.cond.wait(0.1)
+        self._view[start : start + n] = data  # the slot is ours: no madvise while used > 0
+        return start, n, skip, None
+
+    def get(self, slot: tuple[int, int, int, bytes | None]) -> bytes | memoryview:
+        start, n, _, own = slot
+        return own if own is not None else self._view[start : start + n]
+
+    def release(self, slot: tuple[int, int, int, bytes | None]) -> None:
+        with self.cond:
+            self.used -= slot[1] + slot[2]
+            if not self.used:
+                self._head = 0
+                if self._touched > self.KEEP and hasattr(mmap, "MADV_DONTNEED"):
+                    self._map.madvise(mmap.MADV_DONTNEED, self.KEEP, self._touched - self.KEEP)
+                    self._touched = self.KEEP
+            self.cond.notify_all()
+
+    def close(self) -> None:
+        try:
+            self._view.release()
+            self._map.close()
+        except BufferError:  # a view still referenced somewhere: the mapping goes with it
+            pass
+
+
 class _ChunkIndexSpill:
     """Stands in for mcap.Writer's in-memory list of chunk indexes: each index is serialized (~130 B) at once to
     an unnamed temporary file in the bag directory and read back, in blocks, when ``finish`` writes the
@@ -134,9 +201,38 @@ class _Serialized:
         builder.write(self.data)
 
 
-def _spill_chunk_indexes(writer: Any, directory: Path) -> _ChunkIndexSpill | None:
-    """Give ``writer`` (mcap.Writer) a ``_ChunkIndexSpill`` for its chunk index list; None (the list stays,
-    and grows) when this mcap version keeps its indexes otherwise."""
+def _reused_record_builder() -> Any:
+    """mcap's RecordBuilder, but its buffer stays between records: ``end`` copies out what was written and
+    rewinds. mcap's own starts a new BytesIO per chunk that grows by reallocation, 1/8 at a time, to the chunk
+    size; in the writer thread's glibc arena those reallocations left a growing amount of free but resident
+    memory (node soak: the writer thread's arena 15 -> 21 MB in one minute, the rest of the process flat)."""
+    from mcap.data_stream import RecordBuilder
+
+    class ReusedRecordBuilder(RecordBuilder):
+        def end(self) -> bytes:
+            n = self._buffer.tell()
+            view = self._buffer.getbuffer()
+            try:
+                data = view[:n].tobytes()
+            finally:
+                view.release()
+            self._buffer.seek(0)
+            return data
+
+    return ReusedRecordBuilder()
+
+
+def _adapt_mcap_writer(writer: Any, directory: Path) -> _ChunkIndexSpill | None:
+    """Keep ``writer``'s (mcap.Writer's) memory flat: record builders that reuse their buffers, and its chunk
+    index list replaced by a ``_ChunkIndexSpill`` (returned). A part this mcap version keeps otherwise is left
+    as it is (None: the chunk index list stays, and grows); tests/model/test_writer_memory.py pins both."""
+    from mcap.data_stream import RecordBuilder
+
+    if type(getattr(writer, "_Writer__record_builder", None)) is RecordBuilder:
+        writer._Writer__record_builder = _reused_record_builder()
+    chunks = getattr(writer, "_Writer__chunk_builder", None)
+    if type(getattr(chunks, "record_writer", None)) is RecordBuilder:
+        chunks.record_writer = _reused_record_builder()
     if type(getattr(writer, "_Writer__chunk_indices", None)) is not list or writer._Writer__chunk_indices:
         return None
     spill = _ChunkIndexSpill(directory)
@@ -233,8 +329,7 @@ class BagWriter:
             self._add_metadata((CUSTOM_DATA_RECORD, dict(self.custom_data)))
         self._refresh_metadata()
         self.queue_limit_bytes = int(queue_limit_bytes)
-        self._queued_bytes = 0  # payload bytes put but not yet written (guarded by _room)
-        self._room = threading.Condition()
+        self._ring: _Ring | None = None
         self._queue: queue.Queue[Any] | None = None
         self._thread: threading.Thread | None = None
         if threaded:
@@ -243,6 +338,7 @@ class BagWriter:
             # measured p99 block work 6.3 ms -> 1.5 ms at 25.6 kHz with zstd. Process-wide, only lowered.
             if switch_interval_s and sys.getswitchinterval() > switch_interval_s:
                 sys.setswitchinterval(switch_interval_s)
+            self._ring = _Ring(self.queue_limit_bytes)
             self._queue = queue.Queue(maxsize=queue_limit)
             self._thread = threading.Thread(target=self._run, name="bag-writer", daemon=True)
             self._thread.start()
@@ -278,23 +374,16 @@ class BagWriter:
         if topic not in self._topics:
             raise WriterError(f"unknown topic {topic!r}: register the topic first")
         t = int(log_time_ns)
-        data = bytes(data)
-        if self._queue is not None:
-            self._wait_for_room(len(data))
-        self._call(self._write, topic, data, t, t if publish_time_ns is None else int(publish_time_ns))
+        pub = t if publish_time_ns is None else int(publish_time_ns)
+        if self._ring is None:
+            self._call(self._write, topic, bytes(data), t, pub)
+        else:  # back-pressure: waits while queue_limit_bytes are queued
+            self._call(self._write_queued, topic, self._ring.put(data, lambda: self._error is not None), t, pub)
 
     @property
     def backlog_bytes(self) -> int:
         """Message bytes queued for the writer thread and not yet written."""
-        return self._queued_bytes
-
-    def _wait_for_room(self, n: int) -> None:
-        """Back-pressure: wait while ``queue_limit_bytes`` are queued (a message larger than the limit
-        waits for an empty queue); then count ``n`` bytes in."""
-        with self._room:
-            while self._queued_bytes and self._queued_bytes + n > self.queue_limit_bytes and self._error is None:
-                self._room.wait(0.1)
-            self._queued_bytes += n
+        return 0 if self._ring is None else self._ring.used
 
     def add_metadata(self, name: str, data: dict[str, str], repeat: bool = True) -> None:
         """Store a key/value MCAP metadata record, repeated in every later split file unless ``repeat`` is
@@ -328,6 +417,7 @@ class BagWriter:
         if self._thread is not None and self._queue is not None:
             self._queue.put(_STOP)
             self._thread.join()
+            cast(_Ring, self._ring).close()
         if self._files:
             self._guard(self._finish_file, self._files[-1])
         self._guard(self._refresh_metadata)
@@ -376,10 +466,8 @@ class BagWriter:
                 self._guard(fn, *args)
                 self._housekeeping()
             finally:
-                if item is not _STOP and item[0] == self._write:
-                    with self._room:
-                        self._queued_bytes -= len(item[1][1])
-                        self._room.notify_all()
+                if item is not _STOP and item[0] == self._write_queued:
+                    cast(_Ring, self._ring).release(item[1][1])
                 q.task_done()
 
     def _guard(self, fn: Callable[..., None], *args: Any) -> None:
@@ -429,8 +517,9 @@ class BagWriter:
             enable_crcs=True,
             enable_data_crcs=True,
         )
+        index = _adapt_mcap_writer(writer, self.path)
         writer.start(profile="ros2", library=LIBRARY)
-        f = _File(path, writer, sink, _spill_chunk_indexes(writer, self.path))
+        f = _File(path, writer, sink, index)
         self._files.append(f)
         for name, data in self._metadata:
             writer.add_metadata(name, data)
@@ -463,7 +552,10 @@ class BagWriter:
     def _add_metadata_once(self, rec: tuple[str, dict[str, str]]) -> None:
         self._files[-1].writer.add_metadata(*rec)
 
-    def _write(self, name: str, data: bytes, log_ns: int, pub_ns: int) -> None:
+    def _write_queued(self, name: str, slot: tuple[int, int, int, bytes | None], log_ns: int, pub_ns: int) -> None:
+        self._write(name, cast(_Ring, self._ring).get(slot), log_ns, pub_ns)
+
+    def _write(self, name: str, data: bytes | memoryview, log_ns: int, pub_ns: int) -> None:
         f = self._files[-1]
         if f.count and (
             (self.split_size_bytes and f.sink.tell() >= self.split_size_bytes)
