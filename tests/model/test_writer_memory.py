@@ -118,3 +118,26 @@ def test_chunk_index_memory_stays_flat_and_the_summary_is_whole(tmp_path):
     assert not [p for p in (tmp_path / "bag").iterdir() if p.suffix not in (".mcap", ".yaml")]  # no index file left
     bag = open_bag(tmp_path / "bag")
     assert [bag.topics[f"/t{c}"].message_count for c in range(channels)] == [warm + more] * channels
+
+
+def test_record_builders_keep_one_buffer_and_survive_a_held_view(tmp_path):
+    """mcap's record builders started a new buffer per chunk, grown by reallocation to the chunk size (glibc
+    kept the writer thread's arena growing); ours keep one. A view of a finished chunk that is still held
+    (gc.get_objects() did it in the soak) makes the next record start a fresh buffer instead of failing."""
+    import gc
+
+    w = BagWriter(tmp_path / "bag", "zstd", threaded=False, chunk_size=4096)
+    w.register_topic("/t", "pkg/msg/T", [], "uint8[] data", HASH)
+    builders = (w._files[-1].writer._Writer__record_builder, w._files[-1].writer._Writer__chunk_builder.record_writer)
+    w.write_serialized("/t", os.urandom(5000), 1_000)  # > chunk_size: one chunk
+    buffers = [b._buffer for b in builders]
+    for i in range(1, 200):
+        w.write_serialized("/t", os.urandom(5000), 1_000 + i)
+    assert [b._buffer for b in builders] == buffers  # the same two buffers for 200 chunks
+    held = [o for o in gc.get_objects() if isinstance(o, memoryview)]  # keeps any live view alive
+    held.append(builders[0].end())  # and one for sure
+    for i in range(200, 210):
+        w.write_serialized("/t", os.urandom(5000), 1_000 + i)
+    del held
+    w.close()
+    assert open_bag(tmp_path / "bag").topics["/t"].message_count == 210

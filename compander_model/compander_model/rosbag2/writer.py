@@ -202,22 +202,31 @@ class _Serialized:
 
 
 def _reused_record_builder() -> Any:
-    """mcap's RecordBuilder, but its buffer stays between records: ``end`` copies out what was written and
-    rewinds. mcap's own starts a new BytesIO per chunk that grows by reallocation, 1/8 at a time, to the chunk
-    size; in the writer thread's glibc arena those reallocations left a growing amount of free but resident
-    memory (node soak: the writer thread's arena 15 -> 21 MB in one minute, the rest of the process flat)."""
+    """mcap's RecordBuilder, but with one buffer for good: ``end`` returns a view of what was written and
+    rewinds (mcap.Writer only checksums, compresses or writes that view before its next record). A view
+    still referenced when the next record starts (gc.get_objects(), a debugger) makes that record start a
+    new buffer instead (BytesIO refuses writes while a view exists, so written data never changes).
+
+    mcap's own starts a new BytesIO per chunk that grows by reallocation, 1/8 at a time, to the chunk size,
+    and ``end`` hands it over: in the writer thread's glibc arena those reallocations left a growing amount of
+    free but resident memory (node soak: the writer thread's arena 15 -> 21 MB in one minute while the rest
+    of the process stayed flat), and each chunk held 2-3 MB-size copies at once."""
+    from io import BytesIO
+
     from mcap.data_stream import RecordBuilder
 
     class ReusedRecordBuilder(RecordBuilder):
-        def end(self) -> bytes:
-            n = self._buffer.tell()
-            view = self._buffer.getbuffer()
+        def start_record(self, opcode: Any) -> None:
             try:
-                data = view[:n].tobytes()
-            finally:
-                view.release()
+                self._buffer.write(b"")  # BufferError while a view from end() is alive
+            except BufferError:
+                self._buffer = BytesIO()
+            super().start_record(opcode)
+
+        def end(self) -> memoryview:  # type: ignore[override]
+            n = self._buffer.tell()
             self._buffer.seek(0)
-            return data
+            return self._buffer.getbuffer()[:n]
 
     return ReusedRecordBuilder()
 
