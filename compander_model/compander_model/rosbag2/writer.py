@@ -17,15 +17,15 @@ Writing (chunk building, compression, file I/O) runs on a background thread so t
 a queue put; with that thread running the interpreter's GIL switch interval is lowered to 1 ms (process-wide;
 ``switch_interval_s``), so it never holds up the caller for long.
 
-Memory (issue 10, measured in bench/bench_soak.py and tests/model/test_writer_memory.py): what the writer keeps
-is bounded except for the MCAP summary index, which the format needs at the end of each file: one chunk index
-(about 0.6-0.9 KB of Python objects with its message-index offsets) per chunk. At the node's 4.9 MB/s with
-1 MiB chunks that is 5.5 chunks/s, 12-17 MB/h per file (larger chunks would cut it but lengthen the data lost
-on SIGKILL: 4 MiB chunks failed tests/bag/test_crash.py's 1 s bound); a split (``split_size_bytes`` /
-``split_duration_s``) releases it. The queue to the writer
-thread is bounded in bytes (``queue_limit_bytes``): a starved writer thread used to hold up to 10,000
-messages (about 200 MB of node data) before the caller waited; now the caller waits (back-pressure, the
-recording stays complete) once ``queue_limit_bytes`` are queued.
+Memory (issue 10, measured in bench/bench_soak.py and tests/model/test_writer_memory.py): flat while
+recording. Three parts used to grow: mcap.Writer's chunk index (~0.9 KB of Python objects per chunk, ~20
+MB/h at the node's ~6 chunks/s) now waits in an unnamed temporary file in the bag directory
+(``_ChunkIndexSpill``) until the summary is written; mcap's record builders, which started a new buffer
+per chunk grown by reallocation (the writer thread's glibc arena kept growing), now keep one
+(``_reused_record_builder``); and the messages queued for the writer thread, heap bytes freed by another
+thread seconds later under load, now wait in one anonymous mapping used as a ring (``_Ring``) whose pages
+go back to the OS when it empties. The queue is bounded in bytes (``queue_limit_bytes``): once that much
+is queued the caller waits (back-pressure, the recording stays complete).
 """
 
 from __future__ import annotations
@@ -384,6 +384,8 @@ class BagWriter:
             raise WriterError(f"unknown topic {topic!r}: register the topic first")
         t = int(log_time_ns)
         pub = t if publish_time_ns is None else int(publish_time_ns)
+        if not isinstance(data, bytes | bytearray):  # (a memoryview may count items, not bytes)
+            data = bytes(data)
         if self._ring is None:
             self._call(self._write, topic, bytes(data), t, pub)
         else:  # back-pressure: waits while queue_limit_bytes are queued
