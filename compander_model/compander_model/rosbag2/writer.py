@@ -158,7 +158,7 @@ class _Ring:
 
 
 class _ChunkIndexSpill:
-    """Stands in for mcap.Writer's in-memory list of chunk indexes: each index is serialized (~130 B) at once to
+    """Stands in for mcap.Writer's in-memory list of chunk indexes: each index is serialized (~150 B) at once to
     an unnamed temporary file in the bag directory and read back, in blocks, when ``finish`` writes the
     summary. So a file's chunk index costs no memory while recording (the list held ~1 KB of Python
     objects per chunk: 20 MB/h at the node's rate); it goes to disk with the data, and vanishes with the
