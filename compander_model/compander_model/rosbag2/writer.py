@@ -223,7 +223,7 @@ def _reused_record_builder() -> Any:
                 self._buffer = BytesIO()
             super().start_record(opcode)
 
-        def end(self) -> memoryview:  # type: ignore[override]
+        def end(self) -> memoryview:
             n = self._buffer.tell()
             self._buffer.seek(0)
             return self._buffer.getbuffer()[:n]
@@ -239,7 +239,7 @@ def _adapt_mcap_writer(writer: Any, directory: Path) -> _ChunkIndexSpill | None:
 
     if type(getattr(writer, "_Writer__record_builder", None)) is RecordBuilder:
         writer._Writer__record_builder = _reused_record_builder()
-    chunks = getattr(writer, "_Writer__chunk_builder", None)
+    chunks: Any = getattr(writer, "_Writer__chunk_builder", None)
     if type(getattr(chunks, "record_writer", None)) is RecordBuilder:
         chunks.record_writer = _reused_record_builder()
     if type(getattr(writer, "_Writer__chunk_indices", None)) is not list or writer._Writer__chunk_indices:
