@@ -123,7 +123,7 @@ def test_chunk_index_memory_stays_flat_and_the_summary_is_whole(tmp_path):
 def test_record_builders_keep_one_buffer_and_survive_a_held_view(tmp_path):
     """mcap's record builders started a new buffer per chunk, grown by reallocation to the chunk size (glibc
     kept the writer thread's arena growing); ours keep one. A view of a finished chunk that is still held
-    (gc.get_objects() did it in the soak) makes the next record start a fresh buffer instead of failing."""
+    (gc.get_objects() did it in a diagnostic run) makes the next record start a fresh buffer instead of failing."""
     import gc
 
     w = BagWriter(tmp_path / "bag", "zstd", threaded=False, chunk_size=4096)
@@ -133,11 +133,12 @@ def test_record_builders_keep_one_buffer_and_survive_a_held_view(tmp_path):
     buffers = [b._buffer for b in builders]
     for i in range(1, 200):
         w.write_serialized("/t", os.urandom(5000), 1_000 + i)
-    assert [b._buffer for b in builders] == buffers  # the same two buffers for 200 chunks
+    assert all(b._buffer is buf for b, buf in zip(builders, buffers, strict=True))  # the same two for 200 chunks
     held = [o for o in gc.get_objects() if isinstance(o, memoryview)]  # keeps any live view alive
     held.append(builders[0].end())  # and one for sure
     for i in range(200, 210):
         w.write_serialized("/t", os.urandom(5000), 1_000 + i)
+    assert builders[0]._buffer is not buffers[0]  # the held one stays as it is; writing went on in a fresh one
     del held
     w.close()
     assert open_bag(tmp_path / "bag").topics["/t"].message_count == 210
