@@ -37,6 +37,7 @@ from compander_model.rosbag2 import open_bag as open_room_bag
 
 from . import bag_tools as bt
 from .bag_qos import qos_from_dict
+from .pacing import demote_to_batch, request_short_slice
 from .signals import stop_event
 
 PROG = "replay"
@@ -49,7 +50,6 @@ LOOKAHEAD = 512  # messages read ahead of the schedule (~2 s at the defaults)
 BATCH = 64  # messages per hand-over from the reader thread to the publishing one
 _END = object()
 SWITCH_INTERVAL_S = 0.0005  # GIL hand-over to the publishing thread while the reader parses a chunk
-SPIN_S = 0.0015  # busy-wait this close to a message's due time instead of sleeping
 # argument ranges: wide, but no value may overflow a timer, a time stamp or the schedule
 RATE = float_in(1e-6, 1e6)
 CLOCK_RATE = float_in(1e-3, 1e4)
@@ -212,23 +212,31 @@ class Player:
             if self.stop.is_set():
                 return False
             now = time.monotonic()
-            if self.clock_pub is not None and now >= self._next_tick:
+            due = now >= target
+            # a tick that fell due less than a period ago waits until the messages due now are out
+            if (
+                self.clock_pub is not None
+                and now >= self._next_tick
+                and not (due and now < self._next_tick + self.clock_period)
+            ):
                 self._publish_clock(t0_bag + round((now - wall0) * self.rate * NS))
                 self._next_tick += self.clock_period * max(1, math.ceil((now - self._next_tick) / self.clock_period))
-            if now >= target:
+            if due:
                 return True
-            # Sleep, but wake SPIN_S before a message is due and spin from there: a sleeping process
-            # often wakes ~1 ms late on a busy machine. /clock ticks need no such precision.
-            wake = target - SPIN_S
+            # Sleep to the due time, no busy-wait before it: on a loaded machine a spinning thread uses up its
+            # slice, is preempted and waits behind the others, while a thread that slept is picked at once
+            # (bench/bench_replay.py --wakeups: spinning the last 0.5 / 1.5 ms made wake-ups later, not earlier)
+            wake = target
             if self.clock_pub is not None:
                 wake = min(wake, self._next_tick)
             if wake > now:
                 time.sleep(min(wake - now, 0.05))
 
     def _reader(self, out: queue.Queue, done: threading.Event) -> None:
-        """Read the bag into ``out`` in batches of BATCH messages (at most LOOKAHEAD ahead): chunk loading,
-        decompression and CRCs happen here, off the publishing thread, and this thread wakes once per batch,
-        not once per message. Ends with _END, or an exception object."""
+        """Read the bag into ``out`` in batches of about BATCH messages (at most LOOKAHEAD ahead): chunk
+        loading, decompression and CRCs happen here, off the publishing thread, and this thread wakes once per
+        batch, not once per message. It runs SCHED_BATCH, so its wake-ups never preempt the publishing thread.
+        Ends with _END, or an exception object."""
 
         def put(item: object) -> bool:
             while not done.is_set():
@@ -239,14 +247,17 @@ class Player:
                     continue
             return False
 
+        demote_to_batch()
         try:
             batch: list[tuple[str, int, bytes]] = []
             for item in iter_messages(self.plan):
-                batch.append(item)
-                if len(batch) == BATCH:
+                # batches end between log times: a burst of same-time messages never waits for a hand-over,
+                # and this thread, woken by the hand-over, reads while the publishing one waits for the next
+                if len(batch) >= BATCH and (item[1] != batch[-1][1] or len(batch) >= LOOKAHEAD):
                     if not put(batch):
                         return
                     batch = []
+                batch.append(item)
             if batch and not put(batch):
                 return
             put(_END)
@@ -267,6 +278,7 @@ class Player:
         wall0 = time.monotonic()
         self._next_tick = wall0
         started = False
+        due_ns, target = -1, wall0
         batch: list[tuple[str, int, bytes]] = []
         i = 0
         try:
@@ -297,9 +309,13 @@ class Player:
                     for name, buf in pending.items():
                         self.pubs[name].publish(buf)
                         self.published += 1
-                target = wall0 + (log_ns - t0) / NS / self.rate
-                if not self._wait_until(target, t0, wall0):
-                    return False
+                if log_ns != due_ns:
+                    # a new log time: one wake-up, then the messages recorded at that time (a block's waveform
+                    # topics) go out back to back, no /clock tick or clock read between them
+                    due_ns = log_ns
+                    target = wall0 + (log_ns - t0) / NS / self.rate
+                    if not self._wait_until(target, t0, wall0):
+                        return False
                 self.pubs[topic].publish(data)
                 self.lateness.append(time.monotonic() - target)
                 self.published += 1
@@ -337,6 +353,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    request_short_slice()  # before rclpy.init: the middleware's threads inherit it
     rclpy.init(args=[PROG, *ros_argv], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(NODE_NAME)
     log = node.get_logger()
