@@ -50,6 +50,7 @@ LOOKAHEAD = 512  # messages read ahead of the schedule (~2 s at the defaults)
 BATCH = 64  # messages per hand-over from the reader thread to the publishing one
 _END = object()
 SWITCH_INTERVAL_S = 0.0005  # GIL hand-over to the publishing thread while the reader parses a chunk
+SPIN_S = 0.0015  # busy-wait this close to a message's due time instead of sleeping
 # argument ranges: wide, but no value may overflow a timer, a time stamp or the schedule
 RATE = float_in(1e-6, 1e6)
 CLOCK_RATE = float_in(1e-3, 1e4)
@@ -223,10 +224,11 @@ class Player:
                 self._next_tick += self.clock_period * max(1, math.ceil((now - self._next_tick) / self.clock_period))
             if due:
                 return True
-            # Sleep to the due time, no busy-wait before it: on a loaded machine a spinning thread uses up its
-            # slice, is preempted and waits behind the others, while a thread that slept is picked at once
-            # (bench/bench_replay.py --wakeups: spinning the last 0.5 / 1.5 ms made wake-ups later, not earlier)
-            wake = target
+            # Sleep, but wake SPIN_S before a message is due and spin from there. Alone, a spinning thread
+            # wakes later on a loaded machine (bench/bench_replay.py --wakeups), but end to end the replay
+            # delivered more punctually with the spin than without it (docs/recording.md, Replay timing).
+            # /clock ticks need no such precision.
+            wake = target - SPIN_S
             if self.clock_pub is not None:
                 wake = min(wake, self._next_tick)
             if wake > now:

@@ -11,6 +11,7 @@ import ros_harness
 from conftest import FAULT_TOPIC, wait_for
 
 pytestmark = pytest.mark.ros
+RX_WITHIN = 0.95  # share of inter-message intervals within 2 ms of the recording (see the timing test)
 
 
 def _recorded(bag):
@@ -22,6 +23,8 @@ def _recorded(bag):
 
 
 def _subscribe_all(node, plan, got):
+    """Raw subscriptions to every topic of ``plan``; ``got`` collects (callback time s (monotonic), topic,
+    bytes, DDS reception time stamp ns)."""
     from compander_sim_node.bag_qos import qos_from_dict
     from rclpy.qos import QoSProfile
 
@@ -29,8 +32,8 @@ def _subscribe_all(node, plan, got):
         qos = qos_from_dict(t.qos[0]) if t.qos else QoSProfile(depth=10)
         qos.depth = max(qos.depth, 100)
 
-        def cb(raw, topic=t.name):
-            got.append((time.monotonic(), topic, bytes(raw)))
+        def cb(raw, info, topic=t.name):
+            got.append((time.monotonic(), topic, bytes(raw), info["received_timestamp"]))
 
         node.create_subscription(t.msg_class, t.name, cb, qos, raw=True)
 
@@ -42,13 +45,14 @@ def _replay(ros_env, bag, *args):
     )
 
 
-def _replay_once(ros_env, node_run, plan, recorded, attempt: int) -> tuple[float, float]:
-    """Replay the whole bag into a subscriber in this process; check content, return the share of
-    inter-message intervals within 2 ms of the recorded ones and the worst interval error (s)."""
+def _replay_once(ros_env, node_run, plan, recorded, attempt: int) -> tuple[float, float, float]:
+    """Replay the whole bag into a subscriber in this process; check content, return the share of the
+    inter-message intervals within 2 ms of the recorded ones, timed by the DDS reception stamps and by the
+    callbacks, and the worst interval error (s, reception stamps)."""
     from rosgraph_msgs.msg import Clock
 
     node = ros_env.create_node(f"replay_listener_{attempt}")
-    got: list[tuple[float, str, bytes]] = []
+    got: list[tuple[float, str, bytes, int]] = []
     _subscribe_all(node, plan, got)
     clock: list[int] = []
     node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), 10)
@@ -60,12 +64,12 @@ def _replay_once(ros_env, node_run, plan, recorded, attempt: int) -> tuple[float
     res = proc.stop()
     ros_env.destroy_node(node)  # the next replay's --wait-subscribers must see the next listener, not this one
     assert ok and res.returncode == 0, res.stderr
-    lost = {t: sum(r == t for r, _n, _d in recorded) - sum(g == t for _w, g, _d in got) for t in plan.topics}
+    lost = {t: sum(r == t for r, _n, _d in recorded) - sum(g[1] == t for g in got) for t in plan.topics}
     assert len(got) == len(recorded), f"received {len(got)} of {len(recorded)}; missing per topic {lost}"
     # same messages, same order on each topic (bytes: recorded ones are exact CDR; DDS may pad to 4)
     for topic in plan.topics:
         rec = [d for t, _ns, d in recorded if t == topic]
-        live = [d for _w, t, d in got if t == topic]
+        live = [g[2] for g in got if g[1] == topic]
         assert len(rec) == len(live), topic
         for a, b in zip(rec, live, strict=True):
             assert b[: len(a)] == a and not any(b[len(a) :]), topic
@@ -76,46 +80,55 @@ def _replay_once(ros_env, node_run, plan, recorded, attempt: int) -> tuple[float
     rec_by_topic: dict[str, list[int]] = {}
     for t, ns, _d in recorded:
         rec_by_topic.setdefault(t, []).append(ns)
-    pairs = []
-    for wall, topic, _d in got:
+    log = []
+    for _w, topic, _d, _rx in got:
         k = position.get(topic, 0)
         position[topic] = k + 1
-        pairs.append((wall, rec_by_topic[topic][k] / 1e9))
-    wall = np.array([p[0] for p in pairs])
-    log = np.array([p[1] for p in pairs])
-    err = (wall - wall[0]) - (log - log[0])
+        log.append(rec_by_topic[topic][k] / 1e9)
+    log = np.array(log)
+    rx = np.array([g[3] for g in got]) / 1e9  # DDS reception stamps (system clock; intervals only)
+    callback = np.array([g[0] for g in got])
+    err = (rx - rx[0]) - (log - log[0])
     err -= np.median(err)
-    interval_err = np.abs(np.diff(wall) - np.diff(log))
+    rx_err = np.abs(np.diff(rx) - np.diff(log))
+    cb_err = np.abs(np.diff(callback) - np.diff(log))
     late = next((ln.split("; ", 1)[-1] for ln in res.stderr.splitlines() if "lateness" in ln), "?")
     print(
-        f"\nreplay timing (attempt {attempt}): {len(pairs)} messages over {log[-1] - log[0]:.2f} s, "
-        f"inter-message error max {interval_err.max() * 1e3:.3f} ms, p99 "
-        f"{np.percentile(interval_err, 99) * 1e3:.3f} ms; schedule error max {np.abs(err).max() * 1e3:.3f} ms; "
-        f"replay's own {late}"
+        f"\nreplay timing (attempt {attempt}): {len(log)} messages over {log[-1] - log[0]:.2f} s; inter-message "
+        f"error at reception: {np.mean(rx_err <= 2e-3) * 100:.1f} % within 2 ms, p99 "
+        f"{np.percentile(rx_err, 99) * 1e3:.3f} ms, max {rx_err.max() * 1e3:.3f} ms; in the callbacks: "
+        f"{np.mean(cb_err <= 2e-3) * 100:.1f} % within 2 ms, max {cb_err.max() * 1e3:.3f} ms; schedule error max "
+        f"{np.abs(err).max() * 1e3:.3f} ms; replay's own {late}"
     )
-    return float(np.mean(interval_err <= 2e-3)), float(interval_err.max())
+    return float(np.mean(rx_err <= 2e-3)), float(np.mean(cb_err <= 2e-3)), float(rx_err.max())
 
 
 def test_replay_same_messages_order_and_timing(ros_env, node_run):
-    """Every message, byte for byte, in order per topic; timing: >= 85 % of the inter-message intervals
-    within 2 ms of the recording and none past 20 ms. On a quiet machine all are within 2 ms; when other
-    processes load both cores a few wake-ups come late, so one more attempt is allowed for the timing
-    (the content is checked on every attempt). The replay's reader thread picks the messages out of each
-    chunk without mcap's per-record Python objects and hands them over in batches, so it hardly holds the GIL
-    the publishing thread needs.
+    """Every message, byte for byte, in order per topic; timing, each message's DDS reception stamp against its
+    recorded log time: >= RX_WITHIN of the inter-message intervals within 2 ms of the recording and none past
+    20 ms; one more attempt is allowed for the timing when other processes load both cores (the content is
+    checked on every attempt).
 
-    KNOWN REGRESSION (open, issue 12): on 2026-12-14 every interval was within 2 ms on a quiet machine. On
-    2026-12-16 (after the casing accelerometers added a fifth waveform topic per block) a machine at load 0.9 gives
-    88-91 % within 2 ms, replay publish lateness p99 4.5-5.9 ms, while under SCHED_FIFO (chrt -f 5) 98-99 %: the
-    late wake-ups are scheduling, not reading. Gate 85 % until the cause is fixed."""
+    Why the reception stamps and not the callback times: a block's messages share one log time and arrive
+    within ~0.3 ms, but this process's single-threaded executor takes ~0.25 ms per callback, so the last of
+    a block's six messages (five waveform topics since the casing accelerometers, plus the keyphasor events)
+    is seen ~1.4 ms after the first, and the interval to the next block's first message is short by that
+    much, leaving ~0.6 ms of the 2 ms for any jitter: most late callback intervals end at a block's first
+    message, with the replay's publish calls on time. That spread (one callback shorter with the five messages
+    per block of 2026-12-14) is the most likely cause of the fall from 100 % to 88-91 % of the callback
+    intervals at load 0.9 (bench/bench_replay.py --trace; docs/recording.md, Replay timing). When nothing
+    preempts the two processes the reception stamps give 98.7-100 %."""
     plan, recorded = _recorded(node_run.bag)
     results = []
     for attempt in (1, 2):
-        within, worst = _replay_once(ros_env, node_run, plan, recorded, attempt)
-        results.append((within, worst))
-        if within >= 0.85 and worst < 20e-3:
+        within_rx, within_cb, worst = _replay_once(ros_env, node_run, plan, recorded, attempt)
+        results.append((within_rx, within_cb, worst))
+        if within_rx >= RX_WITHIN and worst < 20e-3:
             return
-    pytest.fail(f"replay timing off in both attempts (share within 2 ms, worst interval error s): {results}")
+    pytest.fail(
+        f"replay timing off in both attempts (share within 2 ms at reception, in the callbacks, worst interval "
+        f"error s): {results}"
+    )
 
 
 def test_replay_rate_offset_topics(ros_env, node_run):
@@ -129,7 +142,7 @@ def test_replay_rate_offset_topics(ros_env, node_run):
     latched_before = [d for ns, d in faults if ns < t0][-1:]
     expected_faults = latched_before + [d for ns, d in faults if ns >= t0]
     node = ros_env.create_node("replay_offset_listener")
-    got: list[tuple[float, str, bytes]] = []
+    got: list[tuple[float, str, bytes, int]] = []
     sub_plan = dataclasses.replace(plan, topics={k: plan.topics[k] for k in ("/compander/probes", FAULT_TOPIC)})
     _subscribe_all(node, sub_plan, got)
     proc = _replay(
@@ -143,8 +156,8 @@ def test_replay_rate_offset_topics(ros_env, node_run):
     res = proc.stop()
     ros_env.destroy_node(node)
     assert ok and res.returncode == 0, res.stderr
-    live_probes = [(w, d) for w, t, d in got if t == "/compander/probes"]
-    live_faults = [d for _w, t, d in got if t == FAULT_TOPIC]
+    live_probes = [(w, d) for w, t, d, _rx in got if t == "/compander/probes"]
+    live_faults = [d for _w, t, d, _rx in got if t == FAULT_TOPIC]
     assert len(live_probes) == len(probes)
     assert [d[: len(e)] for d, e in zip(live_faults, expected_faults, strict=True)] == expected_faults
     span_wall = live_probes[-1][0] - live_probes[0][0]
