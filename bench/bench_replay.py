@@ -18,11 +18,14 @@ other users' processes from preempting these ones: what is left is the replay's 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
+import platform
 import resource
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -70,6 +73,37 @@ def dump():
 atexit.register(dump)
 sys.exit(replay.main())
 """
+
+# ------------------------------------------------------------------ scheduler slice (Linux >= 6.12, EEVDF)
+
+_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274, "riscv64": 274}
+MIN_SLICE_NS = 100_000  # the kernel's range for a requested slice: 0.1 .. 100 ms
+
+
+class _SchedAttr(ctypes.Structure):  # struct sched_attr (include/uapi/linux/sched/types.h), VER0 layout
+    _fields_ = [
+        ("size", ctypes.c_uint32),
+        ("sched_policy", ctypes.c_uint32),
+        ("sched_flags", ctypes.c_uint64),
+        ("sched_nice", ctypes.c_int32),
+        ("sched_priority", ctypes.c_uint32),
+        ("sched_runtime", ctypes.c_uint64),
+        ("sched_deadline", ctypes.c_uint64),
+        ("sched_period", ctypes.c_uint64),
+    ]
+
+
+def request_short_slice(slice_ns: int = MIN_SLICE_NS, tid: int = 0) -> bool:
+    """Ask for a ``slice_ns`` scheduler slice for thread ``tid`` (0: the calling one; 0 ns: the default back).
+    Since Linux 6.12 EEVDF reads ``sched_runtime`` of a SCHED_OTHER thread as its slice: a waking thread with a
+    shorter slice than the running one preempts it. A thread that is not SCHED_OTHER (chrt) is left alone."""
+    nr = _SCHED_SETATTR.get(platform.machine())
+    if nr is None or not sys.platform.startswith("linux") or os.sched_getscheduler(tid) != os.SCHED_OTHER:
+        return False
+    nice = os.getpriority(os.PRIO_PROCESS, tid or threading.get_native_id())
+    attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=os.SCHED_OTHER, sched_nice=nice)
+    attr.sched_runtime = min(max(int(slice_ns), MIN_SLICE_NS), 100_000_000) if slice_ns else 0
+    return ctypes.CDLL(None, use_errno=True).syscall(nr, tid, ctypes.byref(attr), 0) == 0
 
 
 def _record(out: Path, seconds: float) -> Path:
@@ -215,7 +249,6 @@ def _replay_once(node, plan, recorded, bag: Path, env: dict[str, str], trace: bo
 def _wakeups(rounds: int, seconds: float = 5.0, period_s: float = 0.02) -> None:
     """Scheduler wake-up lateness alone (no ROS): a thread due every ``period_s``, sleeping to the due time or
     to 0.5 / 1.5 ms before it and spinning, at the default or a 0.1 ms slice; variants alternate."""
-    from compander_sim_node.pacing import MIN_SLICE_NS, request_short_slice
 
     def run(slice_ns: int, spin_s: float) -> tuple[float, float, float]:
         request_short_slice(slice_ns)
@@ -277,7 +310,6 @@ def main() -> None:
         return
     import rclpy
     import ros_harness
-    from compander_sim_node.pacing import MIN_SLICE_NS, request_short_slice
     from compander_sim_node.replay import iter_messages, open_bag
 
     lease = ros_harness.claim_domain_id()

@@ -6,12 +6,7 @@ block is still produced (never dropped) and counted; the caller produces due blo
 
 from __future__ import annotations
 
-import ctypes
 import math
-import os
-import platform
-import sys
-import threading
 from collections import deque
 
 import numpy as np
@@ -98,64 +93,3 @@ class Pacer:
     def reset_max(self) -> None:
         """Start a new window for ``max_lateness_ns`` (the percentile window slides on its own)."""
         self.max_lateness_ns = 0
-
-
-# --------------------------------------------------------------------------- thread scheduling (Linux)
-
-_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274, "armv7l": 380, "ppc64le": 355, "riscv64": 274}
-MIN_SLICE_NS = 100_000  # the kernel's range for a requested slice: 0.1 .. 100 ms
-MAX_SLICE_NS = 100_000_000
-
-
-class _SchedAttr(ctypes.Structure):  # struct sched_attr (include/uapi/linux/sched/types.h), VER0 layout
-    _fields_ = [
-        ("size", ctypes.c_uint32),
-        ("sched_policy", ctypes.c_uint32),
-        ("sched_flags", ctypes.c_uint64),
-        ("sched_nice", ctypes.c_int32),
-        ("sched_priority", ctypes.c_uint32),
-        ("sched_runtime", ctypes.c_uint64),
-        ("sched_deadline", ctypes.c_uint64),
-        ("sched_period", ctypes.c_uint64),
-    ]
-
-
-def request_short_slice(slice_ns: int = MIN_SLICE_NS, tid: int = 0) -> bool:
-    """Ask the kernel for a short time slice for thread ``tid`` (0: the calling one; SCHED_OTHER, its nice value
-    unchanged; threads it starts afterwards inherit it). ``slice_ns`` 0 gives the default slice back; others
-    are clamped to 0.1 .. 100 ms.
-
-    Since Linux 6.12 the fair scheduler (EEVDF) reads ``sched_runtime`` of a SCHED_OTHER thread as its
-    requested slice: a waking thread with a shorter slice than the running one preempts it at once instead of
-    waiting for the running slice (~1.5-3 ms on a busy machine) to end. For a thread that sleeps until a deadline
-    and then works briefly that is the wake-up latency. Needs no privilege; older kernels accept and ignore it.
-    False where the call does not exist (not Linux, unknown architecture) or is refused, and for a thread that
-    is not SCHED_OTHER (e.g. started under ``chrt -f``: a real-time policy is kept)."""
-    nr = _SCHED_SETATTR.get(platform.machine())
-    if nr is None or not sys.platform.startswith("linux"):
-        return False
-    try:
-        if os.sched_getscheduler(tid) != os.SCHED_OTHER:  # real-time (chrt) or batch/idle: leave it as it is
-            return False
-        libc = ctypes.CDLL(None, use_errno=True)
-        attr = _SchedAttr(
-            size=ctypes.sizeof(_SchedAttr),
-            sched_policy=os.SCHED_OTHER,
-            sched_nice=os.getpriority(os.PRIO_PROCESS, tid or threading.get_native_id()),
-            sched_runtime=min(max(int(slice_ns), MIN_SLICE_NS), MAX_SLICE_NS) if slice_ns else 0,
-        )
-        return libc.syscall(nr, tid, ctypes.byref(attr), 0) == 0
-    except (OSError, AttributeError):
-        return False
-
-
-def demote_to_batch() -> bool:
-    """Run the calling thread as SCHED_BATCH (same nice): throughput work that never wake-up-preempts the
-    latency-critical threads. False where refused or unavailable, and for a thread that is not SCHED_OTHER."""
-    try:
-        if os.sched_getscheduler(0) != os.SCHED_OTHER:
-            return False
-        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))  # pid 0: the calling thread on Linux
-        return True
-    except (OSError, AttributeError):
-        return False

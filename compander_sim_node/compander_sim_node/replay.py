@@ -37,7 +37,6 @@ from compander_model.rosbag2 import open_bag as open_room_bag
 
 from . import bag_tools as bt
 from .bag_qos import qos_from_dict
-from .pacing import demote_to_batch, request_short_slice
 from .signals import stop_event
 
 PROG = "replay"
@@ -225,9 +224,9 @@ class Player:
             if due:
                 return True
             # Sleep, but wake SPIN_S before a message is due and spin from there. Alone, a spinning thread
-            # wakes later on a loaded machine (bench/bench_replay.py --wakeups), but end to end the replay
-            # delivered more punctually with the spin than without it (docs/recording.md, Replay timing).
-            # /clock ticks need no such precision.
+            # wakes later on a loaded machine (bench/bench_replay.py --wakeups), but end to end the replay was
+            # more punctual with the spin than without it (docs/recording.md, Replay timing). /clock ticks need
+            # no such precision.
             wake = target - SPIN_S
             if self.clock_pub is not None:
                 wake = min(wake, self._next_tick)
@@ -237,8 +236,7 @@ class Player:
     def _reader(self, out: queue.Queue, done: threading.Event) -> None:
         """Read the bag into ``out`` in batches of about BATCH messages (at most LOOKAHEAD ahead): chunk
         loading, decompression and CRCs happen here, off the publishing thread, and this thread wakes once per
-        batch, not once per message. It runs SCHED_BATCH, so its wake-ups never preempt the publishing thread.
-        Ends with _END, or an exception object."""
+        batch, not once per message. Ends with _END, or an exception object."""
 
         def put(item: object) -> bool:
             while not done.is_set():
@@ -249,7 +247,6 @@ class Player:
                     continue
             return False
 
-        demote_to_batch()
         try:
             batch: list[tuple[str, int, bytes]] = []
             for item in iter_messages(self.plan):
@@ -355,7 +352,6 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    request_short_slice()  # before rclpy.init: the middleware's threads inherit it
     rclpy.init(args=[PROG, *ros_argv], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(NODE_NAME)
     log = node.get_logger()
