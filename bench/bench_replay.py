@@ -2,12 +2,20 @@
 """Replay timing, side by side (run by hand; prints one line per replay and a median table).
 
     source tools/ros_env.sh
-    python bench/bench_replay.py [--bag BAG] [--seconds 5] [--rounds 5] [--compare NAME=DIR ...]
+    python bench/bench_replay.py [--bag BAG] [--seconds 5] [--rounds 5] [--compare NAME=DIR ...] [--trace]
+                                 [--listener-slice default|short|both]
+    python bench/bench_replay.py --wakeups [--rounds 3]
 
 Records ``--seconds`` of a node run (offline recorder, 0.1 um probe noise, zstd) unless ``--bag`` is given,
 then replays it ``--rounds`` times into a subscriber in this process (raw CDR, the recorded QoS) and reports
-what ``tests/bag/test_replay.py`` gates: the share of inter-message intervals within 2 ms of the recorded ones,
-their p99 and max, and the replay's own publish lateness. ``--compare NAME=DIR`` adds a replay of another
+the share of inter-message intervals within 2 ms of the recorded ones, timed by the DDS reception stamps
+(what ``tests/bag/test_replay.py`` gates) and in the callbacks, their p99 and max (callbacks), the replay's
+CPU time and its own publish lateness. ``--trace`` times each of the replay's publish calls and reads and
+says where the late intervals arose (late publish calls or late delivery; a block's first message or a later
+one; the spread of a block as published, at DDS reception and in the callbacks). ``--listener-slice`` gives
+this process's threads a 0.1 ms EEVDF slice (Linux >= 6.12). ``--wakeups`` measures the scheduler wake-up of
+a thread due every 20 ms alone (no ROS): sleeping vs spinning the last 0.5 / 1.5 ms, default vs 0.1 ms slice.
+``--compare NAME=DIR`` adds a replay of another
 checkout (``DIR`` = a tree with its ``compander_model/`` and ``compander_sim_node/``, e.g.
 ``git archive main compander_model compander_sim_node | tar -x -C /tmp/base``): its
 ``compander_model`` and ``compander_sim_node`` come first on PYTHONPATH. The variants alternate round by

@@ -87,6 +87,7 @@ def _replay_once(ros_env, node_run, plan, recorded, attempt: int) -> tuple[float
         log.append(rec_by_topic[topic][k] / 1e9)
     log = np.array(log)
     rx = np.array([g[3] for g in got]) / 1e9  # DDS reception stamps (system clock; intervals only)
+    assert np.all(rx > 0), "the middleware gave no reception time stamps"
     callback = np.array([g[0] for g in got])
     err = (rx - rx[0]) - (log - log[0])
     err -= np.median(err)
