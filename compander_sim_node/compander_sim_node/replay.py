@@ -212,13 +212,21 @@ class Player:
             if self.stop.is_set():
                 return False
             now = time.monotonic()
-            if self.clock_pub is not None and now >= self._next_tick:
+            due = now >= target
+            # a tick that fell due less than a period ago waits until the messages due now are out
+            if (
+                self.clock_pub is not None
+                and now >= self._next_tick
+                and not (due and now < self._next_tick + self.clock_period)
+            ):
                 self._publish_clock(t0_bag + round((now - wall0) * self.rate * NS))
                 self._next_tick += self.clock_period * max(1, math.ceil((now - self._next_tick) / self.clock_period))
-            if now >= target:
+            if due:
                 return True
-            # Sleep, but wake SPIN_S before a message is due and spin from there: a sleeping process
-            # often wakes ~1 ms late on a busy machine. /clock ticks need no such precision.
+            # Sleep, but wake SPIN_S before a message is due and spin from there. Alone, a spinning thread
+            # wakes later on a loaded machine (bench/bench_replay.py --wakeups), but end to end the replay was
+            # more punctual with the spin than without it (docs/recording.md, Replay timing). /clock ticks need
+            # no such precision.
             wake = target - SPIN_S
             if self.clock_pub is not None:
                 wake = min(wake, self._next_tick)
@@ -226,9 +234,9 @@ class Player:
                 time.sleep(min(wake - now, 0.05))
 
     def _reader(self, out: queue.Queue, done: threading.Event) -> None:
-        """Read the bag into ``out`` in batches of BATCH messages (at most LOOKAHEAD ahead): chunk loading,
-        decompression and CRCs happen here, off the publishing thread, and this thread wakes once per batch,
-        not once per message. Ends with _END, or an exception object."""
+        """Read the bag into ``out`` in batches of about BATCH messages (at most LOOKAHEAD ahead): chunk
+        loading, decompression and CRCs happen here, off the publishing thread, and this thread wakes once per
+        batch, not once per message. Ends with _END, or an exception object."""
 
         def put(item: object) -> bool:
             while not done.is_set():
@@ -242,11 +250,13 @@ class Player:
         try:
             batch: list[tuple[str, int, bytes]] = []
             for item in iter_messages(self.plan):
-                batch.append(item)
-                if len(batch) == BATCH:
+                # batches end between log times: a burst of same-time messages never waits for a hand-over,
+                # and this thread, woken by the hand-over, reads while the publishing one waits for the next
+                if len(batch) >= BATCH and (item[1] != batch[-1][1] or len(batch) >= LOOKAHEAD):
                     if not put(batch):
                         return
                     batch = []
+                batch.append(item)
             if batch and not put(batch):
                 return
             put(_END)
@@ -267,6 +277,7 @@ class Player:
         wall0 = time.monotonic()
         self._next_tick = wall0
         started = False
+        due_ns, target = -1, wall0
         batch: list[tuple[str, int, bytes]] = []
         i = 0
         try:
@@ -297,9 +308,13 @@ class Player:
                     for name, buf in pending.items():
                         self.pubs[name].publish(buf)
                         self.published += 1
-                target = wall0 + (log_ns - t0) / NS / self.rate
-                if not self._wait_until(target, t0, wall0):
-                    return False
+                if log_ns != due_ns:
+                    # a new log time: one wake-up, then the messages recorded at that time (a block's waveform
+                    # topics) go out back to back, no /clock tick or clock read between them
+                    due_ns = log_ns
+                    target = wall0 + (log_ns - t0) / NS / self.rate
+                    if not self._wait_until(target, t0, wall0):
+                        return False
                 self.pubs[topic].publish(data)
                 self.lateness.append(time.monotonic() - target)
                 self.published += 1
