@@ -33,6 +33,7 @@ import scipy.optimize
 
 from .dofs import I_Q, N_DOF, ROTATION_SENSE, lateral
 from .errors import FaultError
+from .memo import remember
 from .model import OperatingPoint
 from .params import BEARINGS
 from .rotor import station_matrix
@@ -92,6 +93,12 @@ def linear_static_no_reactions(params, cond, speed_rad_s: float, coast: frozense
     ``coast``: the pinions whose mesh is in contact on the coast flank (contact.py); the mesh force's direction, and
     so the bearing loads, depend on the flank.
     """
+    return remember(
+        params, "static_no_reactions", cond, (speed_rad_s, coast), lambda: _static(params, cond, speed_rad_s, coast)
+    )
+
+
+def _static(params, cond, speed_rad_s: float, coast: frozenset) -> dict:
     from .operating import static_state
     from .statespace import system_matrix
 

@@ -28,8 +28,6 @@ from .recording import DEFAULT_CHUNK, DTYPES, NPZ_LAYOUT
 
 PROG = "compander-model"
 EXIT_USAGE = 2
-MAX_ARRAY_BYTES = 4e9
-"""Refuse .npz runs whose channel arrays would exceed this many bytes."""
 MAX_RUN_SAMPLES = 10**11
 """Refuse stored runs longer than this many samples (45 days at 25.6 kHz)."""
 
@@ -48,6 +46,18 @@ def _count_positive(text: str) -> int:
     if value < 1 or value > 1 << 24:
         raise argparse.ArgumentTypeError(f"must be an integer in [1, {1 << 24}], got {text!r}")
     return value
+
+
+def _at_most(hi: float):
+    """A number in [0, hi] (argparse type)."""
+
+    def check(text: str) -> float:
+        value = _non_negative(text)
+        if value > hi:
+            raise argparse.ArgumentTypeError(f"must be in [0, {hi:g}], got {text[:40]!r}")
+        return value
+
+    return check
 
 
 def _workers(text: str) -> int:
@@ -135,6 +145,20 @@ def _add_simulate(sub) -> None:
         default=None,
         help="AR(p) coefficients of the coloured noise (default 1.6,-0.7)",
     )
+    p.add_argument(
+        "--process-excitation",
+        metavar="SCALE",
+        type=_at_most(1.0e6),
+        default=None,
+        help="scale of the parameter file's process-noise levels, 0 (off) to 1e6 (default 1: the file's levels)",
+    )
+    p.add_argument(
+        "--residual-imbalance",
+        metavar="FRACTION",
+        type=_at_most(10.0),
+        default=None,
+        help="healthy residual imbalance, fraction of the API 617 tolerance, 0-10 (default: the parameter file's)",
+    )
     p.add_argument("--probe-output", choices=("displacement", "volts"), default="displacement")
     p.add_argument(
         "--block-s", metavar="S", type=_positive, default=0.1, help="simulation block length, s (default 0.1)"
@@ -160,7 +184,8 @@ def _add_simulate(sub) -> None:
         "--out",
         metavar="FILE.npz|RUN.zarr",
         required=True,
-        help="output: an .npz (held in memory), or any other path: a stored run (Zarr v3, streamed to disk)",
+        help="output: an .npz (streamed: channels spooled next to it, then zipped), or any other path: a stored run "
+        "(Zarr v3, streamed to disk)",
     )
     p.set_defaults(handler=run_simulate)
 
@@ -323,9 +348,7 @@ class _OutputFile:
         except OSError as exc:
             raise CliError(f"--out {path}: cannot write there ({exc.strerror or exc})") from None
 
-    def commit_npz(self, arrays: dict) -> None:
-        with open(self.tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+    def commit_file(self) -> None:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(self.tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the usual permissions
@@ -451,13 +474,14 @@ def scenario_from_args(args, n_total: int):
         faults=tuple(plan_faults(args, n_total)),
         setpoints=setpoints,
         block_s=args.block_s,
+        process_excitation=args.process_excitation,
+        residual_imbalance=args.residual_imbalance,
     )
 
 
 def run_simulate(args) -> int:
-    from .recording import RecordingBuilder, RunWriter, read_run, simulator_groups
+    from .recording import NpzWriter, RunWriter, read_run, simulator_groups
     from .scenario import make_simulator, run_scenario
-    from .simulator import Simulator
 
     if args.duration * args.fs > MAX_RUN_SAMPLES:  # checked before round(): 1e308 x fs is inf
         raise CliError(
@@ -468,24 +492,16 @@ def run_simulate(args) -> int:
         raise CliError(f"--duration {args.duration:g} s at --fs {args.fs:g} Hz gives no sample")
     sc = scenario_from_args(args, n_total)
     out = _OutputFile(args.out)
-    s = Simulator  # every stored waveform channel: probes, speeds, keyphasor pulses, casing accelerometers
-    channels = len(s.probe_channels) + len(s.speed_channels) + len(s.keyphasor_shafts) + len(s.accel_channels)
-    if not out.is_zarr and n_total * channels * np.dtype(args.dtype).itemsize > MAX_ARRAY_BYTES:
-        out.discard()
-        raise CliError(
-            f"--duration x --fs = {n_total} samples is too large for an .npz (limit {MAX_ARRAY_BYTES:.0e} bytes); "
-            "write a stored run instead (--out RUN.zarr streams to disk in bounded memory)"
-        )
+    sink: Any = None
     try:
         params = _load_params(args.params)
         sim = make_simulator(sc, params)  # validates setpoint and faults before any file is written
         groups = simulator_groups(sim)
         config = run_config(sc, params, sim)
-        sink: Any
         if out.is_zarr:
             sink = RunWriter(out.tmp, args.fs, groups, n_total, args.dtype, args.chunk, config=config)
-        else:
-            sink = RecordingBuilder(args.fs, groups, n_total, args.dtype)
+        else:  # streamed too: channels spooled next to the target, zipped member by member at the end
+            sink = NpzWriter(out.tmp, args.fs, groups, n_total, args.dtype, config=config)
         tracker = _TopSpeed(sink, sim.speed_channels)
         sim, faults, wall = run_scenario(sc, params, tracker, sim=sim)
         if out.is_zarr:
@@ -493,11 +509,13 @@ def run_simulate(args) -> int:
             out.commit_dir()
             rec = read_run(out.path)
         else:
-            rec = sink.finish(faults, config, sim.keyphasor_shafts)
-            out.commit_npz(rec.to_npz_arrays())
+            rec = sink.close(faults, sim.keyphasor_shafts)
+            out.commit_file()
+        print(_summary(args, sim, rec, tracker.top, config["speed_setpoint_hz"], sc.faults, wall))
     finally:
         out.discard()
-    print(_summary(args, sim, rec, tracker.top, config["speed_setpoint_hz"], sc.faults, wall))
+        if isinstance(sink, NpzWriter):
+            sink.discard()
     return 0
 
 
@@ -527,7 +545,7 @@ def run_modes(args) -> int:
 
 def run_bag(args) -> int:
     from .bag import load_bag
-    from .recording import write_recording
+    from .recording import write_npz, write_recording
 
     out = _OutputFile(args.out)
     try:
@@ -536,10 +554,8 @@ def run_bag(args) -> int:
             write_recording(rec, out.tmp, args.dtype, args.chunk)
             out.commit_dir()
         else:
-            arrays = rec.to_npz_arrays()
-            if args.dtype != "float64":
-                arrays.update({k: arrays[k].astype(args.dtype) for k in rec.channels})
-            out.commit_npz(arrays)
+            write_npz(out.tmp, rec.npz_members(dtype=args.dtype))
+            out.commit_file()
     finally:
         out.discard()
     active = ", ".join(rec.fault_labels) or "none"

@@ -113,8 +113,12 @@ class RunTask:
     params_name: str
 
 
-def label_rows(task: RunTask, status: str, error: str | None, wall_s: float, speed_hz, intervals) -> dict:
-    """The run's row of runs.parquet and its rows of faults.parquet (full parameters when the run went)."""
+def label_rows(
+    task: RunTask, status: str, error: str | None, wall_s: float, speed_hz, intervals, residual=None
+) -> dict:
+    """The run's row of runs.parquet and its rows of faults.parquet (full parameters when the run went).
+
+    ``residual``: the residual-imbalance fraction the run used (the parameter file's when the spec gives none)."""
     sc = task.scenario
     noise = sc.noise
     run = {
@@ -134,11 +138,14 @@ def label_rows(task: RunTask, status: str, error: str | None, wall_s: float, spe
         "noise_probe_ar_m": noise.probe_ar_m if noise else 0.0,
         "noise_speed_white_rad_s": noise.speed_white_rad_s if noise else 0.0,
         "noise_speed_ar_rad_s": noise.speed_ar_rad_s if noise else 0.0,
+        "noise_accel_white_m_s2": noise.accel_white_m_s2 if noise else 0.0,
         "noise_ar_coefficients": json.dumps(list(noise.ar_coefficients)) if noise else None,
         "setpoint_changes": json.dumps([{"at_s": s.at_s, "speed_hz": s.speed_hz} for s in sc.setpoints]),
         "n_faults": len(sc.faults),
         "fault_labels": "+".join(f"{f.spec.kind}:{f.spec.target}" for f in sc.faults),
         "block_s": sc.block_s,
+        "process_excitation": 1.0 if sc.process_excitation is None else sc.process_excitation,
+        "residual_imbalance": sc.residual_imbalance if residual is None else residual,
         "dtype": task.dtype,
         "wall_s": wall_s,
     }
@@ -184,10 +191,11 @@ def run_task(task: RunTask) -> dict:
     name = run_name(task.index)
     url = _join(task.out, "runs", f"{name}.zarr")
     wall, cpu = time.perf_counter(), time.process_time()
-    speed_hz, faults = None, None
+    speed_hz, faults, residual = None, None, None
     try:
         params = _params_from_text(task.params_text)
         sc = task.scenario
+        residual = sc.residual_imbalance if sc.residual_imbalance is not None else params["residual.api617_fraction"]
         sim = make_simulator(sc, params)
         speed_hz = sc.speed_hz if sc.speed_hz is not None else params["speed.rated_bull_gear_hz"]
         config = sc.config() | {"speed_setpoint_hz": speed_hz, "run": task.index, "class": task.cls}
@@ -202,7 +210,7 @@ def run_task(task: RunTask) -> dict:
             fs.rm(_join(root, "runs", f"{name}.zarr"), recursive=True)
         except (FileNotFoundError, OSError):
             pass
-    rows = label_rows(task, status, error, time.perf_counter() - wall, speed_hz, faults)
+    rows = label_rows(task, status, error, time.perf_counter() - wall, speed_hz, faults, residual)
     rows["run"]["cpu_s"] = time.process_time() - cpu  # this process's CPU (all its threads) during the run
     _write_atomic(fs, _join(root, "done", f"{name}.json"), json.dumps(rows).encode())
     return rows
@@ -313,6 +321,7 @@ def write_labels(fs, root: str, n_runs: int) -> tuple[int, int]:
         "n_faults": pa.int64(),
         "error": pa.string(),
         "speed_hz": pa.float64(),
+        "residual_imbalance": pa.float64(),
         "noise_ar_coefficients": pa.string(),
     }
     fault_fields = [
@@ -346,14 +355,25 @@ def write_labels(fs, root: str, n_runs: int) -> tuple[int, int]:
     return ok, len(runs) - ok
 
 
-LOCAL_WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
-"""The workers' statistical profiler costs ~8 % of a run's CPU (measured); the embedded cluster turns it off."""
+LOCAL_WORKER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
+"""Background work of the embedded cluster, cut to what a batch of long tasks needs. The workers' statistical
+profiler costs ~8 % of a run's CPU (measured): off. The event-loop tick (20 ms; it only detects a blocked loop),
+the memory monitor (100 ms; spilling is not used: a run holds one chunk) and the system monitor (500 ms) made an
+idle worker use 50 ms of CPU a second and the scheduler 53 ms; with these intervals 6 and 10 ms (measured
+2026-12-16, this machine)."""
 
-MMAP_THRESHOLD_BYTES = 64 << 20
-"""glibc mmap threshold for the embedded workers. Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which freezes glibc's
-mmap threshold at 128 KiB: every block's arrays (~0.5 MB) were then fresh mmaps, page-faulted and zeroed each
-time, and a run cost 1.8x its CPU in a worker than in one process (measured); with this threshold 1.2x. For an
-external cluster start the workers with MALLOC_MMAP_THRESHOLD_=67108864 in their environment."""
+MALLOC_THRESHOLD_BYTES = 64 << 20
+"""glibc mmap and trim thresholds of the embedded workers. Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536, which
+freezes glibc's mmap threshold at 128 KiB and trims every freed heap top: every block's arrays (~0.5 MB) were then
+fresh pages, faulted and zeroed each time. With the mmap threshold alone raised a run still cost 1.1-1.2x its CPU
+in a worker (the run executes in a worker thread, whose malloc arena the 64 KiB trim threshold shrinks after each
+block: 3-15x the page faults), with both raised the same CPU as in one process (measured side by side, 2026-12-16).
+For an external cluster start the workers with MALLOC_MMAP_THRESHOLD_=67108864 MALLOC_TRIM_THRESHOLD_=67108864."""
 
 
 def _worker_environ() -> dict:
@@ -362,7 +382,7 @@ def _worker_environ() -> dict:
 
     key = "distributed.nanny.pre-spawn-environ"
     env = dict(dask.config.get(key, default={}) or {})
-    env.setdefault("MALLOC_MMAP_THRESHOLD_", MMAP_THRESHOLD_BYTES)
+    env["MALLOC_MMAP_THRESHOLD_"] = env["MALLOC_TRIM_THRESHOLD_"] = MALLOC_THRESHOLD_BYTES
     return {key: env}
 
 

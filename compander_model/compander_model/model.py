@@ -13,6 +13,7 @@ from .assembly import Assembly
 from .bearing import Bearing
 from .dofs import DOF_NAMES, LATERAL, ROTATION_SENSE, SHAFT_OF
 from .gear_mesh import GearMesh
+from .memo import remember
 from .params import INERTIAS, SHAFTS, STAGES
 from .rotor import RigidRotor, station_matrix
 from .tooth_defects import mean_mesh_stiffness
@@ -59,7 +60,12 @@ def rigid_rotation(params: Parameters) -> np.ndarray:
 
 
 def build_assembly(params: Parameters, cond: Condition, op: OperatingPoint) -> Assembly:
-    """Assemble M, C, K and G(Omega) for the fault condition ``cond`` at operating point ``op``."""
+    """Assemble M, C, K and G(Omega) for the fault condition ``cond`` at operating point ``op`` (shared, read-only:
+    computed once per parameter set, condition and operating point, memo.py)."""
+    return remember(params, "build_assembly", cond, (op,), lambda: _assemble(params, cond, op))
+
+
+def _assemble(params: Parameters, cond: Condition, op: OperatingPoint) -> Assembly:
     asm = Assembly(DOF_NAMES)
     for shaft in SHAFTS:
         dofs = [f"{shaft}.{d}" for d in LATERAL]

@@ -270,24 +270,81 @@ class Recording:
             for i, _, _, action, base in events
         ]
 
+    def npz_members(self, dtype=None) -> list[tuple[str, Any]]:
+        """The flat .npz layout (see NPZ_LAYOUT) as (name, value) in file order, nothing loaded: a value is an
+        array or a :class:`LazyMember` read block by block along time. ``dtype``: channels stored as it."""
+        first, n, fs = self.first_index, self.n, self.fs_hz
+        out: list[tuple[str, Any]] = [
+            ("t", LazyMember((n,), np.float64, lambda lo, hi: np.arange(first + lo, first + hi, dtype=np.int64) / fs)),
+            (
+                "sample_index",
+                LazyMember((n,), np.int64, lambda lo, hi: np.arange(first + lo, first + hi, dtype=np.int64)),
+            ),
+        ]
+        for g in self.groups.values():
+            for row, name in enumerate(g.channels):
+                kind = np.dtype(dtype or g.data.dtype)
+                out.append(
+                    (name, LazyMember((n,), kind, lambda lo, hi, d=g.data, r=row, k=kind: _rows(d, r, lo, hi, k)))
+                )
+        for shaft, k in self.keyphasor.items():
+            out.append((f"keyphasor_{shaft}_sample_index", k.sample_index))
+            out.append((f"keyphasor_{shaft}_fraction", k.fraction))
+            out.append((f"keyphasor_{shaft}_time_s", k.time_s))
+        out.append(("fault_timeline", np.array(json.dumps(self.fault_timeline()))))
+        out.append(("fault_ids", self.fault_ids))
+        out.append(("fault_labels", np.array(self.fault_labels, dtype=str).reshape(len(self.faults))))
+        out.append(("fault_active_mask", LazyMember((len(self.faults), n), np.bool_, self.fault_mask)))
+        out.append(("fault_any_active", LazyMember((n,), np.bool_, lambda lo, hi: self.fault_mask(lo, hi).any(axis=0))))
+        meta = {"fs_hz": self.fs_hz, "n_samples": self.n, "units": self.units} | self.config
+        out.append(("meta_json", np.array(json.dumps(meta))))
+        return out
+
     def to_npz_arrays(self) -> dict[str, np.ndarray]:
         """The flat .npz layout (see NPZ_LAYOUT); loads every channel into memory."""
-        out: dict[str, np.ndarray] = {"t": self.t, "sample_index": self.sample_index}
-        for name, samples in self.channels.items():
-            out[name] = np.asarray(samples)
-        for shaft, k in self.keyphasor.items():
-            out[f"keyphasor_{shaft}_sample_index"] = k.sample_index
-            out[f"keyphasor_{shaft}_fraction"] = k.fraction
-            out[f"keyphasor_{shaft}_time_s"] = k.time_s
-        mask = self.fault_mask()
-        out["fault_timeline"] = np.array(json.dumps(self.fault_timeline()))
-        out["fault_ids"] = self.fault_ids
-        out["fault_labels"] = np.array(self.fault_labels, dtype=str).reshape(len(self.faults))
-        out["fault_active_mask"] = mask
-        out["fault_any_active"] = np.asarray(mask.any(axis=0))
-        meta = {"fs_hz": self.fs_hz, "n_samples": self.n, "units": self.units} | self.config
-        out["meta_json"] = np.array(json.dumps(meta))
-        return out
+        return {k: v.read(0, self.n) if isinstance(v, LazyMember) else v for k, v in self.npz_members()}
+
+
+def _rows(data, row: int, lo: int, hi: int, dtype) -> np.ndarray:
+    return np.asarray(data[row, lo:hi]).astype(dtype, copy=False)
+
+
+@dataclass(frozen=True)
+class LazyMember:
+    """An .npz member of ``shape`` (time last): ``read(lo, hi)`` gives its samples lo:hi, shape[:-1] + (hi - lo,)."""
+
+    shape: tuple[int, ...]
+    dtype: Any
+    read: Callable[[int, int], np.ndarray]
+
+
+NPZ_BLOCK_BYTES = 8 << 20
+"""Bytes of one member read and written at a time by :func:`write_npz`."""
+
+
+def write_npz(path: str, members) -> None:
+    """Write (name, array or LazyMember) pairs to an .npz at ``path`` member by member (ZIP_STORED, zip64: what
+    np.savez writes, np.load reads it); a LazyMember goes through in blocks of NPZ_BLOCK_BYTES, so memory stays
+    bounded whatever the length of the run."""
+    import zipfile
+
+    fmt = np.lib.format
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, value in members:
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                if not isinstance(value, LazyMember):
+                    fmt.write_array(fh, np.asanyarray(value), allow_pickle=False)
+                    continue
+                dtype = np.dtype(value.dtype)
+                header = {"descr": fmt.dtype_to_descr(dtype), "fortran_order": False, "shape": tuple(value.shape)}
+                fmt.write_array_header_1_0(fh, header)  # a shape and a dtype: far below the 1.0 header's 64 KiB
+                n = value.shape[-1]
+                step = max(1, NPZ_BLOCK_BYTES // dtype.itemsize)
+                for row in range(int(np.prod(value.shape[:-1], dtype=np.int64))):  # C order: row after row
+                    for lo in range(0, n, step):
+                        block = value.read(lo, min(lo + step, n))
+                        block = block if len(value.shape) == 1 else block[row]
+                        fh.write(np.ascontiguousarray(block, dtype).tobytes())
 
 
 def fault_mask(faults: list[FaultInterval], lo: int, hi: int) -> np.ndarray:
@@ -319,25 +376,72 @@ npz layout (np.load(FILE), no pickle needed):
 """
 
 
-class RecordingBuilder:
-    """Collects simulator blocks into a Recording in memory (for .npz output of small runs)."""
+class SpoolGroup:
+    """(channels, n) samples spooled to one raw file per channel in ``folder``; ``data[row, lo:hi]`` reads them back."""
 
-    def __init__(self, fs_hz: float, groups: dict[str, tuple[tuple[str, ...], tuple[str, ...]]], n: int, dtype):
-        self.fs_hz, self.n, self.dtype = fs_hz, n, np.dtype(dtype)
-        self.groups = {k: GroupData(c, u, np.empty((len(c), n), self.dtype)) for k, (c, u) in groups.items()}
+    def __init__(self, folder: str, name: str, channels, n: int, dtype):
+        import os
+
+        self.shape, self.dtype, self.ndim = (len(channels), int(n)), np.dtype(dtype), 2
+        self.paths = [os.path.join(folder, f"{name}.{k}.raw") for k in range(len(channels))]
+        self.files = [open(p, "wb") for p in self.paths]  # closed by finish()
+
+    def write(self, block: np.ndarray) -> None:
+        for fh, row in zip(self.files, block, strict=True):
+            fh.write(np.ascontiguousarray(row, self.dtype).tobytes())
+
+    def finish(self) -> None:
+        for fh in self.files:
+            fh.close()
+
+    def __getitem__(self, key) -> np.ndarray:
+        row, cols = key
+        lo, hi, _ = cols.indices(self.shape[1])
+        count = max(hi - lo, 0)
+        return np.fromfile(self.paths[row], self.dtype, count=count, offset=lo * self.dtype.itemsize)
+
+
+class NpzWriter:
+    """Streams one run to an .npz (NPZ_LAYOUT) in bounded memory: each block goes to one raw spool file per
+    channel (a folder next to ``path``), and :meth:`close` zips them member by member (:func:`write_npz`).
+    The same sink interface as :class:`RunWriter`; :meth:`discard` removes the spool."""
+
+    def __init__(self, path: str, fs_hz: float, groups, n_total: int, dtype: str = "float64", config=None):
+        import os
+        import tempfile
+
+        self.path, self.fs_hz, self.n_total, self.config = path, fs_hz, int(n_total), dict(config or {})
+        self.spool = tempfile.mkdtemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".compander-spool-")
+        self.groups = {k: GroupData(c, u, SpoolGroup(self.spool, k, c, n_total, dtype)) for k, (c, u) in groups.items()}
         self._events = EventLog()
         self._filled = 0
 
     def append(self, arrays: dict[str, np.ndarray], events=()) -> None:
         n = next(iter(arrays.values())).shape[1]
+        if self._filled + n > self.n_total:
+            raise RecordingError(f"more than the declared {self.n_total} samples")
         for name, a in arrays.items():
-            self.groups[name].data[:, self._filled : self._filled + n] = a
+            self.groups[name].data.write(a)
         self._filled += n
         self._events.add(events)
 
-    def finish(self, faults: list[FaultInterval], config: dict, shafts) -> Recording:
-        tracks = self._events.tracks(shafts, self.fs_hz)
-        return Recording(self.fs_hz, 0, self._filled, self.groups, tracks, faults, config)
+    def close(self, faults: list[FaultInterval], shafts) -> Recording:
+        """Write the .npz; returns the run (its channels read from the spool until :meth:`discard`)."""
+        for g in self.groups.values():
+            g.data.finish()
+        if self._filled != self.n_total:
+            raise RecordingError(f"run ended after {self._filled} of {self.n_total} samples")
+        rec = Recording(self.fs_hz, 0, self._filled, self.groups, self._events.tracks(shafts, self.fs_hz), faults,
+                        self.config)  # fmt: skip
+        write_npz(self.path, rec.npz_members())
+        return rec
+
+    def discard(self) -> None:
+        import shutil
+
+        for g in self.groups.values():
+            g.data.finish()
+        shutil.rmtree(self.spool, ignore_errors=True)
 
 
 class EventLog:

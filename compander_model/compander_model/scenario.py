@@ -52,6 +52,8 @@ class Scenario:
     faults: tuple[PlannedFault, ...] = ()
     setpoints: tuple[SetpointChange, ...] = ()
     block_s: float = DEFAULT_BLOCK_S
+    process_excitation: float | None = None  # scale of the parameter file's process-noise levels (None: 1)
+    residual_imbalance: float | None = None  # fraction of the API 617 tolerance (None: the parameter file's)
 
     @property
     def n_total(self) -> int:
@@ -84,6 +86,8 @@ class Scenario:
             ],
             "setpoint_changes": [{"at_s": s.at_s, "speed_hz": s.speed_hz} for s in self.setpoints],
             "block_s": self.block_s,
+            "process_excitation": self.process_excitation,
+            "residual_imbalance": self.residual_imbalance,
         }
 
 
@@ -114,6 +118,8 @@ def make_simulator(sc: Scenario, params):
         seed=sc.seed,
         faults=[f.spec for f in sc.faults if f.start_index == 0],
         probe_output=sc.probe_output,
+        process_excitation=sc.process_excitation,
+        residual_imbalance=sc.residual_imbalance,
     )
 
 

@@ -9,8 +9,11 @@ A value anywhere below may be fixed (``speed_hz = 29.997``) or one of
 Layout (every key optional unless marked)::
 
     [dataset]   runs, master_seed, duration_s, fs_hz, dtype ("float32"), chunk_samples, block_s, params (TOML path)
-    [run]       speed_hz, start ("steady" | "rest"), probe_output ("displacement" | "volts")
-    [noise]     probe_white_m, probe_ar_m, speed_white_rad_s, speed_ar_rad_s, ar_coefficients = [a1, ...]
+    [run]       speed_hz, start ("steady" | "rest"), probe_output ("displacement" | "volts"),
+                residual_imbalance (fraction of the API 617 tolerance, [0, 10]; default the parameter file's)
+    [noise]     probe_white_m, probe_ar_m, speed_white_rad_s, speed_ar_rad_s, accel_white_m_s2 (measurement noise),
+                ar_coefficients = [a1, ...], process_excitation (scale of the parameter file's process-noise
+                levels, [0, 1e6]: 0 = off, 1 = the file's; default 1)
     [[setpoint_changes]]  at_s, speed_hz
     [[faults]]            faults of every run: kind, target, severity (the kind's primary parameter),
                           params = {name = value}, onset_s (0), clear_s (none: to the end), probability (1)
@@ -40,11 +43,13 @@ from .scenario import DEFAULT_BLOCK_S, Scenario, SetpointChange, plan_fault
 MAX_RUNS = 10_000_000
 MAX_DURATION_S = 7 * 86400.0
 MAX_FS_HZ = 1.0e6
-NOISE_KEYS = ("probe_white_m", "probe_ar_m", "speed_white_rad_s", "speed_ar_rad_s")
+NOISE_KEYS = ("probe_white_m", "probe_ar_m", "speed_white_rad_s", "speed_ar_rad_s", "accel_white_m_s2")
+MAX_PROCESS_EXCITATION = 1.0e6  # process_noise.resolve_scale's range
+MAX_RESIDUAL_IMBALANCE = 10.0  # residual.residual_imbalances' range
 DISTRIBUTIONS = ("grid", "choice", "uniform", "loguniform", "normal")
 SECTIONS = ("dataset", "run", "noise", "setpoint_changes", "faults", "classes")
 DATASET_KEYS = ("runs", "master_seed", "duration_s", "fs_hz", "dtype", "chunk_samples", "block_s", "params", "name")
-RUN_KEYS = ("speed_hz", "start", "probe_output")
+RUN_KEYS = ("speed_hz", "start", "probe_output", "residual_imbalance")
 FAULT_KEYS = ("kind", "target", "severity", "params", "onset_s", "clear_s", "probability")
 STARTS = ("steady", "rest")
 PROBE_OUTPUTS = ("displacement", "volts")
@@ -224,6 +229,7 @@ class Spec:
     params_path: str | None
     run: dict[str, Value]
     noise: dict[str, Value]
+    process_excitation: Value | None
     ar_coefficients: tuple[float, ...] | None
     setpoints: tuple[tuple[Value, Value], ...]
     common_faults: tuple[FaultTemplate, ...]
@@ -231,6 +237,7 @@ class Spec:
 
     def values(self) -> list[Value]:
         out = list(self.run.values()) + list(self.noise.values())
+        out += [self.process_excitation] if self.process_excitation is not None else []
         out += [v for pair in self.setpoints for v in pair]
         for f in self.common_faults + tuple(f for _, fs in self.classes for f in fs):
             out += [f.kind, f.target, f.onset_s, f.probability, *f.params.values()]
@@ -288,6 +295,12 @@ class Spec:
                 levels["ar_coefficients"] = self.ar_coefficients
             noise = NoiseConfig(**levels)
             noise = None if noise.is_silent else noise
+        excitation = self._draw(self.process_excitation, rng, point)
+        if excitation is not None and not 0.0 <= excitation <= MAX_PROCESS_EXCITATION:
+            _fail("noise.process_excitation", f"run {i}: {excitation:g} is out of range; allowed [0, 1e+06]")
+        residual = self._draw(self.run.get("residual_imbalance"), rng, point)
+        if residual is not None and not 0.0 <= residual <= MAX_RESIDUAL_IMBALANCE:
+            _fail("run.residual_imbalance", f"run {i}: {residual:g} is out of range; allowed [0, 10]")
         sc = Scenario(
             fs_hz=self.fs_hz,
             duration_s=self.duration_s,
@@ -299,6 +312,8 @@ class Spec:
             faults=tuple(faults),
             setpoints=tuple(sorted(setpoints, key=lambda s: s.index)),
             block_s=self.block_s,
+            process_excitation=excitation,
+            residual_imbalance=residual,
         )
         return cls_name, sc
 
@@ -384,9 +399,18 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
         run["start"] = _value("run.start", run_raw["start"], "string", STARTS)
     if "probe_output" in run_raw:
         run["probe_output"] = _value("run.probe_output", run_raw["probe_output"], "string", PROBE_OUTPUTS)
+    if "residual_imbalance" in run_raw:
+        run["residual_imbalance"] = _value(
+            "run.residual_imbalance", run_raw["residual_imbalance"], "number", lo=0.0, hi=MAX_RESIDUAL_IMBALANCE
+        )
 
-    noise_raw = _table("noise", doc.get("noise", {}), NOISE_KEYS + ("ar_coefficients",))
-    noise = {k: _value(f"noise.{k}", v, "number", lo=0.0) for k, v in noise_raw.items() if k != "ar_coefficients"}
+    noise_raw = _table("noise", doc.get("noise", {}), NOISE_KEYS + ("ar_coefficients", "process_excitation"))
+    noise = {k: _value(f"noise.{k}", v, "number", lo=0.0) for k, v in noise_raw.items() if k in NOISE_KEYS}
+    excitation = None
+    if "process_excitation" in noise_raw:
+        excitation = _value(
+            "noise.process_excitation", noise_raw["process_excitation"], "number", lo=0.0, hi=MAX_PROCESS_EXCITATION
+        )
     ar = None
     if "ar_coefficients" in noise_raw:
         raw = noise_raw["ar_coefficients"]
@@ -442,6 +466,7 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
         params_path=params_path,
         run=run,
         noise=noise,
+        process_excitation=excitation,
         ar_coefficients=ar,
         setpoints=tuple(setpoints),
         common_faults=common,

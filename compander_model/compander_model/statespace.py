@@ -14,6 +14,7 @@ import scipy.linalg
 
 from . import clearance, exosystem, gravity, misalignment
 from .dofs import DOF_NAMES, I_EXO, I_ONE, I_OSC, I_PI, I_V, N_DOF, N_STATE, ROTATION_SENSE, lateral
+from .memo import remember
 from .model import OperatingPoint, build_assembly, constant_force, imbalance_columns, spin_rad_s
 from .params import INERTIAS, SHAFTS
 from .rotor import station_matrix
@@ -38,7 +39,12 @@ def system_matrix(params: Parameters, cond: Condition, op: OperatingPoint, react
 
     With ``reactions`` the bearings' static reactions (clearance.py), linearised in the bull-gear speed about the
     operating speed, are added: the lateral states are then deviations from the static equilibrium.
+    Shared and read-only (computed once per parameter set, condition and operating point, memo.py): copy to change.
     """
+    return remember(params, "system_matrix", cond, (op, reactions), lambda: _system(params, cond, op, reactions))
+
+
+def _system(params: Parameters, cond: Condition, op: OperatingPoint, reactions: bool) -> np.ndarray:
     asm = build_assembly(params, cond, op)
     a = np.zeros((N_STATE, N_STATE))
     a[: 2 * N_DOF, : 2 * N_DOF] = mechanical_matrix(asm)

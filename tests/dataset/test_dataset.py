@@ -264,6 +264,8 @@ def test_read_without_project_code_equals_simulate(two_workers, tmp_path):
             repr(row["noise_probe_ar_m"]),
         ]
         args += ["--noise-speed-rad-s", repr(row["noise_speed_white_rad_s"])]
+        args += ["--process-excitation", repr(row["process_excitation"])]
+        args += ["--residual-imbalance", repr(row["residual_imbalance"])]
         for sp in json.loads(row["setpoint_changes"]):
             args += ["--setpoint", f"{sp['at_s']!r}:{sp['speed_hz']!r}"]
         for f in (f for f in faults if f["run"] == i):

@@ -249,6 +249,8 @@ BAD_CASE_NAMES = (
     "unknown command", "modes nan speed", "modes bad fault", "modes negative n",
     "malformed setpoint", "nan setpoint", "setpoint after end", "bad dtype", "zero chunk", "run exists",
     "dataset NUL out", "huge duration", "dataset too many workers",
+    "nan process excitation", "inf process excitation", "huge process excitation", "negative process excitation",
+    "NUL process excitation", "long process excitation", "residual imbalance above 10", "nan residual imbalance",
 )  # fmt: skip
 
 
@@ -323,6 +325,14 @@ def _bad_cases(tmp: Path):
         "dataset NUL out": ("dataset", a_file, "--out", "x\0y"),
         "huge duration": ("simulate", "--duration", 1e308, "--out", tmp / "huge.zarr"),
         "dataset too many workers": ("dataset", a_file, "--out", tmp / "ds", "--workers", 100000),
+        "nan process excitation": (*sim, "--process-excitation", "nan", "--out", out),
+        "inf process excitation": (*sim, "--process-excitation", "inf", "--out", out),
+        "huge process excitation": (*sim, "--process-excitation", 1e308, "--out", out),
+        "negative process excitation": (*sim, "--process-excitation", -1, "--out", out),
+        "NUL process excitation": (*sim, "--process-excitation", "1\0", "--out", out),
+        "long process excitation": (*sim, "--process-excitation", "1" * 100_000, "--out", out),
+        "residual imbalance above 10": (*sim, "--residual-imbalance", 11, "--out", out),
+        "nan residual imbalance": (*sim, "--residual-imbalance", "nan", "--out", out),
     }
 
 
@@ -385,6 +395,8 @@ def test_bad_input_messages_name_the_problem(tmp_path, capsys):
         "unstable AR noise": "ar_coefficients",
         "out dir missing": "--out",
         "out-of-range params": "rated_bull_gear_hz",
+        "huge process excitation": "--process-excitation",
+        "residual imbalance above 10": "--residual-imbalance",
     }
     for case, needle in expectations.items():
         main([str(a) for a in cases[case]])

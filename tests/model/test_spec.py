@@ -132,6 +132,27 @@ BAD = {
     "duplicate class": ('[[classes]]\nname = "a"\n[[classes]]\nname = "a"', "classes: class name 'a' is used twice"),
     "setpoint without speed": ("[[setpoint_changes]]\nat_s = 0.5", "setpoint_changes[0]: 'speed_hz' is required"),
     "NUL in params path": ('[dataset]\nparams = "a\\u0000b"', "dataset.params: must not contain a NUL byte"),
+    "unknown run key": ("[run]\nresidual = 0.1", "run: unknown key 'residual'; allowed: speed_hz, start"),
+    "process excitation negative": (
+        "[noise]\nprocess_excitation = -1",
+        "noise.process_excitation: -1 is out of range; allowed [0, 1e+06]",
+    ),
+    "process excitation huge": (
+        "[noise]\nprocess_excitation = 1e308",
+        "noise.process_excitation: 1e+308 is out of range; allowed [0, 1e+06]",
+    ),
+    "process excitation nan": ("[noise]\nprocess_excitation = nan", "noise.process_excitation: must be a finite"),
+    "process excitation string": ('[noise]\nprocess_excitation = "on"', "noise.process_excitation: must be a number"),
+    "process excitation drawn out of range": (
+        "[noise]\nprocess_excitation = { normal = [1e6, 1e5] }",
+        "noise.process_excitation: run 0: ",
+    ),
+    "residual imbalance above 10": (
+        "[run]\nresidual_imbalance = 11",
+        "run.residual_imbalance: 11 is out of range; allowed [0, 10]",
+    ),
+    "residual imbalance bool": ("[run]\nresidual_imbalance = true", "run.residual_imbalance: must be a number"),
+    "accel noise negative": ("[noise]\naccel_white_m_s2 = -1", "noise.accel_white_m_s2: -1 is out of range"),
     "huge string": ('[run]\nstart = "' + "x" * 100_000 + '"', "run.start: 'xxxx"),
 }
 
@@ -158,3 +179,41 @@ def test_bad_spec_cli_one_line_exit_2(tmp_path, capsys):
     assert str(spec) in err[0] and not (tmp_path / "out").exists()
     assert main(["dataset", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "out")]) == 2
     assert "cannot read" in capsys.readouterr().err
+
+
+NOISE_SWITCHES = """
+[dataset]
+runs = 9
+duration_s = 0.01
+fs_hz = 5120
+
+[run]
+residual_imbalance = { grid = [0.0, 0.5, 2.0] }
+
+[noise]
+process_excitation = { grid = [0.0, 1.0, 30.0] }
+accel_white_m_s2 = 0.02
+"""
+
+
+def test_noise_switches_reach_the_simulator(params):
+    """process_excitation, residual_imbalance and the accelerometer noise go from the spec into the run."""
+    from compander_model.residual import api617_tolerance_kg_m
+    from compander_model.scenario import make_simulator
+
+    spec = parse_spec(NOISE_SWITCHES)
+    runs = [sc for _, sc in check_all(spec, params)][::4]  # the grids' diagonal: runs 0, 4, 8
+    assert [sc.residual_imbalance for sc in runs] == [0.0, 0.5, 2.0]
+    assert [sc.process_excitation for sc in runs] == [0.0, 1.0, 30.0]
+    assert all(sc.noise.accel_white_m_s2 == 0.02 for sc in runs)
+    sims = [make_simulator(sc, params) for sc in runs]
+    assert sims[0]._process is None  # 0 switches the process noise off
+    assert sims[1]._process_scale == 1.0 and sims[2]._process_scale == 30.0
+    for sim, fraction in zip(sims, (0.0, 0.5, 2.0), strict=True):
+        amounts = [u for items in sim._residual.values() for u, _, _ in items]
+        expect = [] if fraction == 0.0 else [fraction * api617_tolerance_kg_m(params, s) for s in sim._residual]
+        assert amounts == pytest.approx(expect, rel=1e-15)
+    # the defaults: the parameter file's levels
+    default = check_all(parse_spec("[dataset]\nruns = 1\nduration_s = 0.01"), params)[0][1]
+    assert default.process_excitation is None and default.residual_imbalance is None
+    assert make_simulator(default, params)._process_scale == 1.0
