@@ -1,7 +1,7 @@
 """Dataset benchmarks (run by hand; `source tools/ros_env.sh` first). Both measured side by side in one run.
 
     python bench/bench_dataset.py memory [--duration 3600]     # peak RSS of one long run streamed to disk
-    python bench/bench_dataset.py throughput [--runs 16 --duration 10]
+    python bench/bench_dataset.py throughput [--runs 8 --duration 60 --order loop,1,2]
 
 memory: `/usr/bin/time -v compander-model simulate --duration 3600 --fs 25600 --dtype float32 --out RUN.zarr`
   (the run loop and writer every dataset worker uses), default dataset noise; prints the maximum resident set size
@@ -20,6 +20,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -103,6 +104,16 @@ def memory(args) -> None:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _cpu_children() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _cpu_self() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def throughput(args) -> None:
     from compander_model.dataset import RunTask, run_dataset, run_task
     from compander_model.params import load_parameters
@@ -117,44 +128,58 @@ def throughput(args) -> None:
         spec = parse_spec(text)
         scenarios = check_all(spec, params)
         sim_s = args.runs * args.duration
-        results = {}
-        cpu_used = {}
-        t0, c0 = time.perf_counter(), time.process_time()
-        own = []
-        for i, (cls, sc) in enumerate(scenarios):
-            rows = run_task(RunTask(i, cls, sc, str(tmp / "loop"), "float32", spec.chunk_samples, ptext, "x"))
-            own.append(rows["run"]["wall_s"])
-        results["single-process loop"] = time.perf_counter() - t0
-        cpu_used["single-process loop"] = time.process_time() - c0
-        for n in (1, 2):
-            out = tmp / f"ds{n}"
-            stats = run_dataset(str(tmp / "spec.toml"), str(out), workers=n, progress=False)
-            runs = [json.loads(p.read_text())["run"]["wall_s"] for p in sorted((out / "done").glob("*.json"))]
-            name = f"dataset, {n} worker{'s' if n > 1 else ''}"
-            results[name] = stats["wall_s"]
-            cpu_used[name] = stats["worker_cpu_s"] + stats["client_cpu_s"]
-            busy = stats["wall_s"] - stats["startup_s"]
-            over = (busy * n - sum(runs)) / args.runs
-            # steady state: results after the first n (worker warm-up: imports, first discretisation) until the last
-            arr = stats["arrivals"]
-            span = arr[-1][0] - arr[n - 1][0]
-            steady = (span * n - sum(w for _, w in arr[n:])) / max(len(arr) - n, 1)
+        rows = []
+        for k, what in enumerate(args.order.split(",")):
+            out = tmp / f"out{k}"
+            load0 = os.getloadavg()[0]
+            t0, c0, k0 = time.perf_counter(), _cpu_self(), _cpu_children()
+            stats: dict = {}
+            if what == "loop":
+                runs = [
+                    run_task(RunTask(i, cls, sc, str(out), "float32", spec.chunk_samples, ptext, "x"))["run"]
+                    for i, (cls, sc) in enumerate(scenarios)
+                ]
+                name = "single-process loop"
+            else:
+                n = int(what)
+                stats = run_dataset(str(tmp / "spec.toml"), str(out), workers=n, progress=False)
+                runs = [json.loads(p.read_text())["run"] for p in sorted((out / "done").glob("*.json"))]
+                name = f"dataset, {n} worker{'s' if n > 1 else ''}"
+            wall = time.perf_counter() - t0
+            # CPU of everything: this process (loop, or client + scheduler) and the reaped cluster processes
+            cpu = (_cpu_self() - c0) + (_cpu_children() - k0)
+            rows.append((name, wall, cpu, sum(r["cpu_s"] for r in runs), stats, load0, os.getloadavg()[0]))
+            shutil.rmtree(out, ignore_errors=True)
+        print(f"{args.runs} runs x {args.duration:g} s at 25.6 kHz, float32 to disk, noise {NOISE} + process")
+        print("excitation at the parameter file's levels, side by side in one run (nice -n 10 on a shared machine):")
+        print("  wall depends on the others' load; CPU = all processes (loop, or client + scheduler + nannies +")
+        print("  workers, cluster start-up included); 'runs' = the CPU of the runs themselves (their processes)")
+        loop_wall = next((w for n, w, *_ in rows if n.startswith("single")), None)
+        for name, wall, cpu, runs_cpu, stats, l0, l1 in rows:
+            extra = f" ({loop_wall / wall:.2f}x the loop)" if loop_wall else ""
             print(
-                f"  dataset {n} worker(s): cluster start-up {stats['startup_s']:.1f} s; overhead per run, all in "
-                f"((wall - start-up) x workers - run time) / runs = {over * 1e3:.0f} ms, steady state "
-                f"(after each worker's first run) {steady * 1e3:.0f} ms"
+                f"  {name:<22} wall {wall:7.1f} s = {sim_s / wall:5.0f}x real time{extra}; CPU {cpu:6.1f} s "
+                f"(runs {runs_cpu:6.1f} s, rest {cpu - runs_cpu:5.1f} s) = {sim_s / cpu:4.0f} sim s per CPU s; "
+                f"load {l0:.1f}->{l1:.1f}"
             )
-        base = results["single-process loop"]
-        print(f"{args.runs} runs x {args.duration:g} s at 25.6 kHz, float32 to disk, noise {NOISE}:")
-        print("  (wall: on this shared machine; CPU: seconds of CPU used, workers + scheduler/client, so the")
-        print("   aggregate on 2 dedicated cores is about 2 x sim / CPU when the work splits evenly)")
-        for name, wall in results.items():
-            cpu = cpu_used[name]
+            if stats:
+                arr = sorted(stats["arrivals"])
+                n = int(name.split()[1])
+                span = arr[-1][0] - arr[min(n, len(arr)) - 1][0]
+                steady = (span * n - sum(w for _, w in arr[n:])) / max(len(arr) - n, 1)
+                print(
+                    f"    cluster start-up {stats['startup_s']:.1f} s wall; scheduler + client CPU "
+                    f"{stats['client_cpu_s']:.2f} s; steady-state overhead per run (after each worker's first) "
+                    f"{steady * 1e3:.0f} ms wall"
+                )
+        one = [r for r in rows if r[0] == "dataset, 1 worker"]
+        two = [r for r in rows if r[0] == "dataset, 2 workers"]
+        if one and two:
             print(
-                f"  {name:<22} {wall:7.1f} s wall {sim_s / wall:6.0f}x real time ({base / wall:.2f}x the loop); "
-                f"CPU {cpu:6.1f} s = {sim_s / cpu:5.0f} simulated s per CPU s"
+                f"  2 workers vs 1: wall {one[0][1] / two[0][1]:.2f}x; CPU {two[0][2] / one[0][2]:.2f}x the 1-worker "
+                f"CPU (the work does not grow with the workers when this is ~1; the wall ratio reaches ~2 only on "
+                f"2 free cores)"
             )
-        print(f"  one run alone: median {np.median(own):.2f} s ({args.duration / np.median(own):.0f}x real time)")
         breakdown(scenarios[0][1], params, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -165,42 +190,101 @@ class _NullSink:
         pass
 
 
+class _KeepSink:
+    def __init__(self):
+        self.blocks = []
+
+    def append(self, arrays, events=()) -> None:
+        self.blocks.append(({k: v.astype(np.float32) for k, v in arrays.items()}, events))
+
+
+def _best(fn, repeats: int = 3) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        c0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - c0)
+    return best
+
+
 def breakdown(sc, params, tmp: Path) -> None:
-    """What limits one run: CPU s per simulated s of stepping alone, + noise, + float32 Zarr writing."""
+    """What one run costs, CPU ms per simulated second, part by part (best of 3), and the floor of each part."""
     import dataclasses
 
+    from compander_model.noise import NoiseGenerator
     from compander_model.recording import RunWriter, simulator_groups
     from compander_model.scenario import make_simulator, run_scenario
 
-    quiet = dataclasses.replace(sc, noise=None)
-    cases = {"stepping + sensors, no noise": (quiet, None), "+ noise": (sc, None), "+ float32 Zarr writing": (sc, 1)}
-    print(f"  one {sc.duration_s:g} s run, CPU s per simulated s (best of 3):")
-    for name, (case, write) in cases.items():
-        best = np.inf
-        for k in range(3):
+    dur = sc.duration_s
+    bare = dataclasses.replace(sc, noise=None, process_excitation=0.0)
+    process = dataclasses.replace(sc, noise=None)
+    cases = (
+        ("stepping + sensors (no noise at all)", bare),
+        ("+ process excitation", process),
+        ("+ measurement noise", sc),
+    )
+    cost = {}
+    print(f"  one {dur:g} s run ({sc.faults[0].spec.kind if sc.faults else 'healthy'}), CPU ms per simulated s:")
+    rank = 0
+    for name, case in cases:
+
+        def one(case=case):
             sim = make_simulator(case, params)
-            sink = _NullSink()
-            if write:
-                sink = RunWriter(str(tmp / f"b{k}.zarr"), case.fs_hz, simulator_groups(sim), case.n_total)
-            c0 = time.process_time()
-            run_scenario(case, params, sink, sim=sim)
-            if write:
-                sink.close([], sim.keyphasor_shafts)
-            best = min(best, time.process_time() - c0)
-        print(
-            f"    {name:<30} {best / case.duration_s * 1e3:6.1f} ms ({case.duration_s / best:5.0f}x real time a core)"
-        )
+            run_scenario(case, params, _NullSink(), sim=sim)
+            return sim
+
+        cost[name] = _best(one) / dur * 1e3
+        if case is process:
+            rank = one()._ranks[1]
+    keep = _KeepSink()
+    sim = make_simulator(sc, params)
+    run_scenario(sc, params, keep, sim=sim)
+    groups = simulator_groups(sim)
+
+    def write(k=[0]):  # noqa: B006 - a counter
+        k[0] += 1
+        w = RunWriter(str(tmp / f"w{k[0]}.zarr"), sc.fs_hz, groups, sc.n_total, "float32")
+        for arrays, events in keep.blocks:
+            w.append(arrays, events)
+        w.close([], sim.keyphasor_shafts)
+
+    cost["+ float32 Zarr writing"] = _best(write) / dur * 1e3
+    fs = int(sc.fs_hz)
+    rng = np.random.Generator(np.random.SFC64(1))
+    draw_process = _best(lambda: rng.standard_normal((fs, rank), dtype=np.float32)) * 1e3
+    noisy = sum(len(groups[g][0]) for g in ("probes", "speeds"))
+    draw_noise = _best(lambda: rng.standard_normal((noisy, fs), dtype=np.float32)) * 1e3
+    gen = NoiseGenerator(sc.noise, len(groups["probes"][0]), len(groups["speeds"][0]), seed=1)
+    measurement = _best(lambda: (gen.probe(fs), gen.speed(fs))) * 1e3
+    raw = sum(len(c) for c, _ in groups.values()) * fs * 4
+    bare_cost = cost[cases[0][0]]
+    parts = [
+        ("stepping + sensors", bare_cost, "deterministic stepping"),
+        ("process excitation", cost[cases[1][0]] - bare_cost, f"its draws alone: {rank} normals a sample, "
+         f"{draw_process:.1f} ms"),
+        ("measurement noise", cost[cases[2][0]] - cost[cases[1][0]], f"the generator alone {measurement:.1f} ms, "
+         f"of which draws ({noisy} normals a sample) {draw_noise:.1f} ms"),
+        ("float32 Zarr writing", cost["+ float32 Zarr writing"], f"{raw / 1e6:.1f} MB a simulated s"),
+    ]  # fmt: skip
+    for name, ms, floor in parts:
+        print(f"    {name:<22} {ms:6.1f} ms   ({floor})")
+    total = sum(p[1] for p in parts)
+    print(
+        f"    total {total:.1f} ms per simulated s = {1e3 / total:.0f}x real time a core; 400x aggregate on 2 cores "
+        f"needs <= 5.0 ms a core, below the process-excitation draws alone ({draw_process:.1f} ms)"
+    )
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("what", choices=("memory", "throughput"))
     p.add_argument("--duration", type=float, default=None, help="s per run (memory 3600, throughput 10)")
-    p.add_argument("--runs", type=int, default=16)
+    p.add_argument("--runs", type=int, default=8)
+    p.add_argument("--order", default="loop,1,2", help="throughput: what to run, in order (loop, 1, 2)")
     p.add_argument("--tmp", default=os.environ.get("TMPDIR", "/tmp"))
     args = p.parse_args()
     if args.duration is None:
-        args.duration = 3600.0 if args.what == "memory" else 10.0
+        args.duration = 3600.0 if args.what == "memory" else 60.0
     (memory if args.what == "memory" else throughput)(args)
 
 
