@@ -15,8 +15,9 @@ import weakref
 
 import numpy as np
 
-MAX_ENTRIES = 256
-"""Per parameter set, least recently used first out: a long-running node visits many operating points."""
+MAX_ENTRIES = 64
+"""Per parameter set, least recently used first out (a long-running node visits many operating points; one run's
+set-up uses ~10-20 entries of ~30 kB)."""
 
 _tables: dict[int, dict] = {}
 _lock = threading.Lock()

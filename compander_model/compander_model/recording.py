@@ -274,16 +274,17 @@ class Recording:
         """The flat .npz layout (see NPZ_LAYOUT) as (name, value) in file order, nothing loaded: a value is an
         array or a :class:`LazyMember` read block by block along time. ``dtype``: channels stored as it."""
         first, n, fs = self.first_index, self.n, self.fs_hz
+
+        def index(lo: int, hi: int) -> np.ndarray:
+            return np.arange(first + lo, first + hi, dtype=np.int64)
+
         out: list[tuple[str, Any]] = [
-            ("t", LazyMember((n,), np.float64, lambda lo, hi: np.arange(first + lo, first + hi, dtype=np.int64) / fs)),
-            (
-                "sample_index",
-                LazyMember((n,), np.int64, lambda lo, hi: np.arange(first + lo, first + hi, dtype=np.int64)),
-            ),
+            ("t", LazyMember((n,), np.float64, lambda lo, hi: index(lo, hi) / fs)),
+            ("sample_index", LazyMember((n,), np.int64, index)),
         ]
         for g in self.groups.values():
+            kind = np.dtype(dtype or g.data.dtype)
             for row, name in enumerate(g.channels):
-                kind = np.dtype(dtype or g.data.dtype)
                 out.append(
                     (name, LazyMember((n,), kind, lambda lo, hi, d=g.data, r=row, k=kind: _rows(d, r, lo, hi, k)))
                 )
