@@ -1,17 +1,21 @@
 """Dataset benchmarks (run by hand; `source tools/ros_env.sh` first). Both measured side by side in one run.
 
-    python bench/bench_dataset.py memory [--duration 3600]     # peak RSS of one long run streamed to disk
+    python bench/bench_dataset.py memory [--duration 3600 --formats zarr,npz,dataset]  # peak RSS of one long run
     python bench/bench_dataset.py throughput [--runs 8 --duration 60 --order loop,1,2]
 
 memory: `/usr/bin/time -v compander-model simulate --duration 3600 --fs 25600 --dtype float32 --out RUN.zarr`
-  (the run loop and writer every dataset worker uses), default dataset noise; prints the maximum resident set size
-  and the wall time. Also the same as a one-run `compander-model dataset` (worker processes included in the
+  (the run loop and writer every dataset worker uses), then the same to RUN.npz (streamed through per-channel spool
+  files: needs ~2.3x the .npz size of free disk while it runs), default dataset noise; prints the maximum resident
+  set size and the wall time. Also the same as a one-run `compander-model dataset` (worker processes included in the
   children's peak RSS that time -v reports).
 
-throughput: the same runs (default noise, float32 to disk) three ways, one after the other:
+throughput: the same runs (default noise + process excitation, float32 to disk) three ways, one after the other:
   a single-process loop (run_task in this process), `dataset` with 1 worker and with 2 workers (LocalCluster);
-  prints simulated seconds per wall second (x real time) of each, their ratios, and the per-run overhead of the
-  scheduler (dataset wall time minus the sum of the runs' own wall times, per run).
+  prints simulated seconds per wall second (x real time) of each and their ratios, the CPU of every process
+  (getrusage of this process and of the reaped cluster processes: start-up, imports, scheduler, workers) next to
+  the CPU of the runs themselves, the cluster start-up and the steady-state scheduler overhead per run; then one
+  run's CPU per simulated second part by part (stepping, process excitation, measurement noise, Zarr) with the
+  floor of each (its Gaussian draws alone, the bytes written).
 """
 
 from __future__ import annotations
@@ -74,32 +78,27 @@ def memory(args) -> None:
     try:
         noise = ["--noise-probe-m", "2e-7", "--noise-probe-ar-m", "3e-7", "--noise-speed-rad-s", "0.01"]
         cmd = [sys.executable, "-m", "compander_model", "simulate", "--duration", str(args.duration), "--fs", "25600"]
-        cmd += ["--dtype", "float32", *noise, "--out", str(tmp / "run.zarr")]
-        rss, wall = time_v(cmd)
-        size = sum(f.stat().st_size for f in (tmp / "run.zarr").rglob("*") if f.is_file()) / 1e9
-        print(
-            f"simulate --duration {args.duration:g} --fs 25600 float32 -> RUN.zarr: max RSS {rss:.0f} MB, "
-            f"wall {wall:.0f} s ({args.duration / wall:.0f}x real time), {size:.2f} GB on disk"
-        )
-        shutil.rmtree(tmp / "run.zarr")
-        spec = tmp / "one.toml"
-        spec.write_text(spec_text(1, args.duration))
-        cmd = [
-            sys.executable,
-            "-m",
-            "compander_model",
-            "dataset",
-            str(spec),
-            "--out",
-            str(tmp / "ds"),
-            "--workers",
-            "1",
-        ]
-        rss, wall = time_v(cmd + ["--no-progress"])
-        print(
-            f"dataset, one run of {args.duration:g} s, 1 worker: max RSS (largest process) {rss:.0f} MB, "
-            f"wall {wall:.0f} s"
-        )
+        cmd += ["--dtype", "float32", *noise]
+        for fmt in args.formats.split(","):
+            if fmt == "dataset":
+                spec = tmp / "one.toml"
+                spec.write_text(spec_text(1, args.duration))
+                ds = [sys.executable, "-m", "compander_model", "dataset", str(spec), "--out", str(tmp / "ds")]
+                rss, wall = time_v([*ds, "--workers", "1", "--no-progress"])
+                print(
+                    f"dataset, one run of {args.duration:g} s, 1 worker: max RSS (largest process) {rss:.0f} MB, "
+                    f"wall {wall:.0f} s"
+                )
+                continue
+            out = tmp / f"run.{fmt}"
+            rss, wall = time_v([*cmd, "--out", str(out)])
+            files = [out] if out.is_file() else [f for f in out.rglob("*") if f.is_file()]
+            size = sum(f.stat().st_size for f in files) / 1e9
+            print(
+                f"simulate --duration {args.duration:g} --fs 25600 float32 -> RUN.{fmt}: max RSS {rss:.0f} MB, "
+                f"wall {wall:.0f} s ({args.duration / wall:.0f}x real time), {size:.2f} GB on disk"
+            )
+            shutil.rmtree(out, ignore_errors=True) if out.is_dir() else out.unlink()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -282,6 +281,7 @@ def main() -> None:
     p.add_argument("--runs", type=int, default=8)
     p.add_argument("--order", default="loop,1,2", help="throughput: what to run, in order (loop, 1, 2)")
     p.add_argument("--tmp", default=os.environ.get("TMPDIR", "/tmp"))
+    p.add_argument("--formats", default="zarr,npz,dataset", help="memory: which outputs, in order")
     args = p.parse_args()
     if args.duration is None:
         args.duration = 3600.0 if args.what == "memory" else 60.0
