@@ -89,9 +89,14 @@ def _fail(path: str, message: str):
     raise SpecError(f"{path}: {message}")
 
 
+def _short(v) -> str:
+    text = repr(v)
+    return text if len(text) <= 80 else f"{text[:80]}... ({len(text)} characters)"
+
+
 def _number(path: str, v) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
-        _fail(path, f"must be a number, got {v!r}")
+        _fail(path, f"must be a number, got {_short(v)}")
     if isinstance(v, int) and abs(v) > 1e308:
         _fail(path, f"must be a finite number, got {v!r}")
     v = float(v)

@@ -153,6 +153,12 @@ BAD = {
     ),
     "residual imbalance bool": ("[run]\nresidual_imbalance = true", "run.residual_imbalance: must be a number"),
     "accel noise negative": ("[noise]\naccel_white_m_s2 = -1", "noise.accel_white_m_s2: -1 is out of range"),
+    "huge string for a number": ('[noise]\nprocess_excitation = "' + "9" * 100_000 + '"', "characters)"),
+    "NUL string for a number": ('[noise]\nprocess_excitation = "1\\u0000"', "noise.process_excitation: must be"),
+    "integer process excitation is fine, 1e-300 too, but not a table": (
+        "[noise]\nprocess_excitation = { grid = [2, 1e-300, {a = 1}] }",
+        "noise.process_excitation.grid[2]: must be a number",
+    ),
     "huge string": ('[run]\nstart = "' + "x" * 100_000 + '"', "run.start: 'xxxx"),
 }
 
