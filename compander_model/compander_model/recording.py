@@ -19,6 +19,7 @@ bounded memory); :func:`read_run` opens one lazily. :meth:`Recording.to_npz_arra
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Callable
@@ -285,9 +286,7 @@ class Recording:
         for g in self.groups.values():
             kind = np.dtype(dtype or g.data.dtype)
             for row, name in enumerate(g.channels):
-                out.append(
-                    (name, LazyMember((n,), kind, lambda lo, hi, d=g.data, r=row, k=kind: _rows(d, r, lo, hi, k)))
-                )
+                out.append((name, LazyMember((n,), kind, functools.partial(_rows, g.data, row, dtype=kind))))
         for shaft, k in self.keyphasor.items():
             out.append((f"keyphasor_{shaft}_sample_index", k.sample_index))
             out.append((f"keyphasor_{shaft}_fraction", k.fraction))
@@ -296,17 +295,20 @@ class Recording:
         out.append(("fault_ids", self.fault_ids))
         out.append(("fault_labels", np.array(self.fault_labels, dtype=str).reshape(len(self.faults))))
         out.append(("fault_active_mask", LazyMember((len(self.faults), n), np.bool_, self.fault_mask)))
-        out.append(("fault_any_active", LazyMember((n,), np.bool_, lambda lo, hi: self.fault_mask(lo, hi).any(axis=0))))
+        out.append(("fault_any_active", LazyMember((n,), np.bool_, self._any_active)))
         meta = {"fs_hz": self.fs_hz, "n_samples": self.n, "units": self.units} | self.config
         out.append(("meta_json", np.array(json.dumps(meta))))
         return out
+
+    def _any_active(self, lo: int, hi: int) -> np.ndarray:
+        return np.asarray(self.fault_mask(lo, hi).any(axis=0))
 
     def to_npz_arrays(self) -> dict[str, np.ndarray]:
         """The flat .npz layout (see NPZ_LAYOUT); loads every channel into memory."""
         return {k: v.read(0, self.n) if isinstance(v, LazyMember) else v for k, v in self.npz_members()}
 
 
-def _rows(data, row: int, lo: int, hi: int, dtype) -> np.ndarray:
+def _rows(data, row: int, lo: int, hi: int, dtype=None) -> np.ndarray:
     return np.asarray(data[row, lo:hi]).astype(dtype, copy=False)
 
 
