@@ -5,7 +5,7 @@
 
 memory: `/usr/bin/time -v compander-model simulate --duration 3600 --fs 25600 --dtype float32 --out RUN.zarr`
   (the run loop and writer every dataset worker uses), then the same to RUN.npz (streamed through per-channel spool
-  files: needs ~2.3x the .npz size of free disk while it runs), default dataset noise; prints the maximum resident
+  files: needs about twice the .npz size of free disk while it runs), default dataset noise; prints the maximum resident
   set size and the wall time. Also the same as a one-run `compander-model dataset` (worker processes included in the
   children's peak RSS that time -v reports).
 
