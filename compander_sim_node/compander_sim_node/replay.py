@@ -20,6 +20,7 @@ before the offset. SIGINT / SIGTERM stop the replay cleanly (exit status 0).
 from __future__ import annotations
 
 import argparse
+import collections
 import importlib
 import math
 import queue
@@ -50,6 +51,7 @@ BATCH = 64  # messages per hand-over from the reader thread to the publishing on
 _END = object()
 SWITCH_INTERVAL_S = 0.0005  # GIL hand-over to the publishing thread while the reader parses a chunk
 SPIN_S = 0.0015  # busy-wait this close to a message's due time instead of sleeping
+LATENESS_KEEP = 1 << 17  # publish lateness samples kept for the p99 report (Player.lateness)
 # argument ranges: wide, but no value may overflow a timer, a time stamp or the schedule
 RATE = float_in(1e-6, 1e6)
 CLOCK_RATE = float_in(1e-3, 1e4)
@@ -163,7 +165,10 @@ class Player:
         self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, 10) if clock else None
         self.clock_period = 1.0 / clock_rate
         self.published = 0
-        self.lateness: list[float] = []
+        # publish lateness (s) of the most recent LATENESS_KEEP messages: bounded under --loop (a list grew by
+        # ~35 MB/h), enough for a p99; the worst over the whole replay is kept apart
+        self.lateness: collections.deque[float] = collections.deque(maxlen=LATENESS_KEEP)
+        self.worst_lateness = 0.0
 
     @staticmethod
     def _qos(t: Topic) -> Any:
@@ -316,7 +321,9 @@ class Player:
                     if not self._wait_until(target, t0, wall0):
                         return False
                 self.pubs[topic].publish(data)
-                self.lateness.append(time.monotonic() - target)
+                late = time.monotonic() - target
+                self.lateness.append(late)
+                self.worst_lateness = max(self.worst_lateness, late)
                 self.published += 1
             return not self.stop.is_set()
         finally:
@@ -328,7 +335,10 @@ class Player:
             return "no messages"
         late = sorted(self.lateness)
         p99 = late[min(len(late) - 1, int(0.99 * len(late)))]
-        return f"publish lateness p99 {p99 * 1e3:.2f} ms, max {late[-1] * 1e3:.2f} ms"
+        return (
+            f"publish lateness p99 {p99 * 1e3:.2f} ms (last {len(late)} messages), "
+            f"max {self.worst_lateness * 1e3:.2f} ms"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
