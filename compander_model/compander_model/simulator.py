@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -374,6 +376,18 @@ class Simulator:
 
     def _schedule(self) -> None:
         """Pick motor mode and operating point from the state; rediscretise when they change."""
+        op, self._transient = self._next_op()
+        if op != self._op:
+            if op.speed_rad_s != self._op.speed_rad_s:
+                self._sync_exosystem()
+            self._op, self._disc = op, None
+        if self._disc is None:
+            self._disc, self._ranks = self._discretization()
+            ex = self._mesh_excitation()
+            self._excitation = ex if ex.active else None
+
+    def _next_op(self) -> tuple[OperatingPoint, bool]:
+        """(operating point, transient) that stepping from the current state uses."""
         x, sp = self._x, self._setpoint
         w_m, w_b = x[V_MOTOR], x[V_BULL]
         mode = self._controller.mode(sp, w_m, x[I_PI])
@@ -383,16 +397,31 @@ class Simulator:
             speed = w_b
         else:
             speed = self._op.speed_rad_s
-        self._transient = mode != 0 or abs(w_b - sp) > self._tol
         op = OperatingPoint(speed, sp, mode, next_coast(self.params, self._cond, self._op, x[I_Q]))
-        if op != self._op:
-            if speed != self._op.speed_rad_s:
-                self._sync_exosystem()
-            self._op, self._disc = op, None
-        if self._disc is None:
-            self._disc, self._ranks = self._discretization()
-            ex = self._mesh_excitation()
-            self._excitation = ex if ex.active else None
+        return op, mode != 0 or abs(w_b - sp) > self._tol
+
+    def prepare(self, change: PendingChange | None = None, clear: tuple[int, ...] = ()) -> None:
+        """Build the discretisation and mesh excitation that stepping needs right after ``commit(change)`` (or after
+        clearing the faults ``clear``) into the caches, where ``advance`` then finds them: the costly part of a change
+        (expm, Van Loan, harmonic balance: 50-400 ms), done by the caller's thread instead of the stepping one.
+
+        For a server that checks changes beside a thread calling ``advance``: reads the state once, changes nothing
+        but the bounded caches (thread-safe). If the operating point moves before the commit, ``advance`` builds
+        its own as without this call."""
+        view = copy.copy(self)  # shares the caches; the condition, setpoint and state below are its own
+        view._x = self._x.copy()
+        if change is not None and change.record is not None:
+            view._cond, view._cond_version = change.cond, change.version + 1
+        elif clear:
+            view._cond = self._condition([r for k, r in self._records.items() if k not in clear])
+            view._cond_version += 1
+        if change is not None and change.record is None:
+            view._setpoint = change.setpoint_rad_s
+            view._op = dataclasses.replace(self._op, setpoint_rad_s=change.setpoint_rad_s)
+        view._op = view._next_op()[0]
+        with single_thread():
+            view._discretization()
+            view._mesh_excitation()
 
     def _discretization(self) -> tuple[Discretization, tuple[int, int]]:
         """The stepped system's discretisation and the (model, total) rank split of its process-noise factor."""
@@ -544,14 +573,19 @@ def casing_noise_factor(qd: np.ndarray, n_model: int, rtol: float) -> tuple[np.n
     return out, lm.shape[1], (lost / total if total > 0.0 else 0.0)
 
 
+_CACHE_LOCK = threading.Lock()  # Simulator.prepare fills the caches from another thread than advance
+
+
 def _cached(cache: dict, key, make):
-    """cache[key], made on a miss; least recently used entries beyond CACHED are dropped."""
-    value = cache.pop(key, None)
+    """cache[key], made on a miss (outside the lock); least recently used entries beyond CACHED are dropped."""
+    with _CACHE_LOCK:
+        value = cache.pop(key, None)
     if value is None:
         value = make()
-    cache[key] = value
-    while len(cache) > CACHED:
-        del cache[next(iter(cache))]
+    with _CACHE_LOCK:
+        cache[key] = value
+        while len(cache) > CACHED:
+            del cache[next(iter(cache))]
     return value
 
 

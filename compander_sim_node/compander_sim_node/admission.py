@@ -1,11 +1,20 @@
 """Admission control of the service side: bounded work per second, so services never starve the stream.
 
 Two token buckets, both refilled with the wall clock (time.monotonic_ns):
-- service time: requests may use at most ``busy_fraction`` of the wall clock (the serving thread's CPU time per
-  request, time.thread_time_ns: waiting for the model lock while the stream rediscretises does not count); when the
-  bucket is empty a request is answered at once with an "overloaded" refusal that costs microseconds;
-- model changes (inject, clear, setpoint): at most ``changes_per_s`` sustained, ``change_burst`` at once, because
-  each change makes the stepping thread rediscretise the model (a few ms each).
+- service time: requests may use at most ``busy_fraction`` of the wall clock sustained and ``burst_s`` at once (the
+  serving thread's CPU time per admitted request, time.thread_time_ns: waiting for the model lock does not count;
+  rclpy's own take / deserialise / respond is not charged, else answering a flood of refusals alone would keep the
+  bucket empty and lock every client out). A model change costs 0.2-0.5 s of it
+  (the stability check, then Simulator.prepare builds the new discretisation and mesh excitation, so the stream
+  thread only swaps them in), so a person's sequence of a few changes fits in the burst while a client sending
+  them back to back gets ``busy_fraction``. When the bucket is empty a request is answered at once with an
+  "overloaded" refusal that costs microseconds;
+- model changes (inject, clear, setpoint): at most ``changes_per_s`` sustained, ``change_burst`` at once (a change
+  the stream could not find prepared, e.g. after the operating point moved, costs it a rediscretisation).
+And a feedback: while the stream is behind its schedule by more than ``max_behind_s`` (``behind_s()``, e.g. on a
+machine whose other jobs leave the node too little CPU) and services have used more than half the burst recently,
+changes that rebuild the model are refused until it has caught up, so a hammering client does not take CPU from a
+stream that is already late (a single change on a loaded machine still goes through).
 """
 
 from __future__ import annotations
@@ -55,10 +64,20 @@ class TokenBucket:
 class Admission:
     """Counts refusals; ``refusal()`` before the work, ``done(ns)`` after it, ``change_refusal()`` for changes."""
 
-    def __init__(self, busy_fraction=0.25, changes_per_s=10.0, change_burst=20.0, clock=time.monotonic_ns):
-        # service time in ns: busy_fraction of every wall second, at most 0.1 s worth at once
-        self._busy = TokenBucket(busy_fraction * NS, 0.1 * NS, clock)
+    def __init__(
+        self,
+        busy_fraction=0.25,
+        burst_s=2.0,
+        changes_per_s=10.0,
+        change_burst=20.0,
+        behind_s=lambda: 0.0,
+        max_behind_s=0.25,
+        clock=time.monotonic_ns,
+    ):
+        # service time in ns: busy_fraction of every wall second, at most burst_s worth at once
+        self._busy = TokenBucket(busy_fraction * NS, burst_s * NS, clock)
         self._changes = TokenBucket(changes_per_s, change_burst, clock)
+        self._behind_s, self.max_behind_s = behind_s, float(max_behind_s)
         self.refused = 0
 
     def refusal(self) -> str | None:
@@ -72,8 +91,17 @@ class Admission:
     def done(self, elapsed_ns: int) -> None:
         self._busy.charge(elapsed_ns)
 
-    def change_refusal(self) -> str | None:
-        """Reason to refuse a model change now (too many changes per second), or None (one change taken)."""
+    def change_refusal(self, rebuilds: bool = True) -> str | None:
+        """Reason to refuse a model change now (too many changes per second, or the stream is late, services were
+        busy and the change ``rebuilds`` the model), or None (one change taken). A change that rebuilds nothing
+        (e.g. a slower real_time_factor, which is what a late stream may need) is not held back by the lateness."""
+        behind = self._behind_s() if rebuilds and self._busy.available() < 0.5 * self._busy.capacity else 0.0
+        if behind > self.max_behind_s:
+            self.refused += 1
+            return (
+                f"overloaded: the stream is {behind:.3f} s behind its schedule and services used their share; "
+                "retry when it has caught up"
+            )
         if self._changes.take():
             return None
         self.refused += 1

@@ -100,6 +100,7 @@ class FaultServices:
         reason = self._admission.change_refusal()
         if reason is not None:
             return self._refuse(response, "inject", reason)
+        self._sim.prepare(pending)  # the rediscretisation, here instead of in the stream thread
         with self._lock:
             try:
                 rec = self._sim.commit(pending)
@@ -114,29 +115,34 @@ class FaultServices:
 
     def _clear(self, request, response):
         hint = "set all=true to clear every fault"
+        try:
+            check_clear(self._sim, request.fault_id, request.all)
+        except ValueError as exc:
+            return self._refused(response, "clear", exc, hint)
+        ids = [r.id for r in self._sim.active_faults] if request.all else [request.fault_id]
+        if not ids:
+            response.success = True
+            response.message = "no fault was active; nothing changed"
+            response.effective_sample_index = self._sim.sample_index
+            return response
+        reason = self._admission.change_refusal()
+        if reason is not None:
+            return self._refuse(response, "clear", reason)
+        self._sim.prepare(clear=tuple(ids))  # the rediscretisation, here instead of in the stream thread
         with self._lock:
-            try:
+            try:  # again under the lock: a rollback of the stream may have cleared the faults meanwhile
                 check_clear(self._sim, request.fault_id, request.all)
             except ValueError as exc:
                 return self._refused(response, "clear", exc, hint)
-            if request.all and not self._sim.active_faults:
-                response.success = True
-                response.message = "no fault was active; nothing changed"
-                response.effective_sample_index = self._sim.sample_index
-                return response
-            reason = self._admission.change_refusal()
-            if reason is not None:
-                return self._refuse(response, "clear", reason)
             if request.all:
                 ids, index = self._sim.clear_all()
             else:
                 ids, index = [request.fault_id], self._sim.clear(request.fault_id)
-            listed = ",".join(str(i) for i in ids)
             self._on_change(int(index), clear_text(ids))
         response.success = True
         response.cleared_ids = [int(i) for i in ids]
         response.effective_sample_index = int(index)
-        response.message = f"cleared fault(s) {listed} from sample {index}"
+        response.message = f"cleared fault(s) {','.join(str(i) for i in ids)} from sample {index}"
         return response
 
     def _list(self, request, response):

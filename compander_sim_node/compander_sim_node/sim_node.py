@@ -68,7 +68,8 @@ class CompanderSimNode(Node):
         values = declare_parameters(self, params.load_defaults())
         self.values = values
         self.lock = HandOffLock()  # the model, the pacer and the outputs: held for one block or one commit
-        self.admission = Admission()
+        # changes that rebuild the model wait while the stream is behind its schedule (0 when unpaced)
+        self.admission = Admission(behind_s=lambda: self.pacer.lag_ns(self.blocks, time.monotonic_ns()) / NS)
         self.model_errors, self._model_error = 0, ""
         self.sim = build_simulator(values)
         fs = self.sim.fs_hz
@@ -253,7 +254,7 @@ class CompanderSimNode(Node):
             updates[p.name] = params.coerce(spec, p.value)
         if not updates:
             return SetParametersResult(successful=True)
-        reason = self.admission.refusal() or self.admission.change_refusal()
+        reason = self.admission.refusal() or self.admission.change_refusal("speed_setpoint_hz" in updates)
         if reason is not None:
             return refuse(reason)
         t0 = time.thread_time_ns()  # this thread's CPU: waiting for the model lock is not service work
@@ -271,6 +272,7 @@ class CompanderSimNode(Node):
         setpoint = None
         if "speed_setpoint_hz" in updates:
             setpoint = self.sim.check_setpoint(new["speed_setpoint_hz"])  # the stability check, outside the lock
+            self.sim.prepare(setpoint)  # and the rediscretisation, instead of in the stream thread
         noise = make_noise(new) if any(name in updates for name in params.NOISE_NAMES) else False
         with self.lock:
             if setpoint is not None:

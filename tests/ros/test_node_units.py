@@ -133,7 +133,7 @@ def test_admission_caps_service_time_and_changes():
     from compander_sim_node.admission import Admission
 
     now = [0]
-    adm = Admission(busy_fraction=0.25, changes_per_s=10.0, change_burst=2.0, clock=lambda: now[0])
+    adm = Admission(busy_fraction=0.25, burst_s=0.1, changes_per_s=10.0, change_burst=2.0, clock=lambda: now[0])
     assert adm.refusal() is None
     adm.done(200_000_000)  # a request took 0.2 s: more than the 0.1 s the bucket holds
     reason = adm.refusal()
