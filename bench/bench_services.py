@@ -10,9 +10,10 @@ real_time_factor 1 (fs 25.6 kHz, 0.02 s blocks) and:
    answered, for --duration s: the fuzz mix of tools/fuzz_requests.py (valid injections and clears,
    list_faults, NaN / inf / denormals, unknown kinds, NUL bytes, 10,000 names, 100 KB strings);
 2. then a burst: --burst requests issued at once from one client, answered within 30 s or not.
-Reported per variant: the node's own block lateness p99 and max, the largest lag and the overruns during the
-hammering (from /diagnostics), gaps in the probe stream seen by a subscriber, requests sent / answered / rate,
-and how many of the burst were answered.
+Reported per variant: the node's own block lateness p99 and max, the largest lag, the lag when the hammering
+ends and the overruns during the hammering (from /diagnostics), gaps in the probe stream seen by a subscriber,
+requests sent / answered / rate, model changes accepted, refusals as overloaded, and how many of the burst were
+answered.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ def hammer(duration_s: float, burst: int) -> dict:
     for c in clients.values():
         c.wait_for_service(timeout_sec=20)
     rng = random.Random(1)
-    sent = answered = unanswered = 0
+    sent = answered = unanswered = accepted = overloaded = 0
     types = {"inject": InjectFault, "clear": ClearFault, "list": ListFaults}
     end = time.monotonic() + duration_s
     latencies = []
@@ -64,8 +65,12 @@ def hammer(duration_s: float, burst: int) -> dict:
         if spin_until(node, future.done, timeout_s=10.0, step_s=0.01):
             answered += 1
             latencies.append(time.monotonic() - t0)
+            res = future.result()
+            accepted += bool(getattr(res, "success", False)) and key != "list"
+            overloaded += "overloaded" in getattr(res, "message", "")
         else:
             unanswered += 1
+    hammer_end = time.monotonic()
     futures = [clients["list"].call_async(ListFaults.Request()) for _ in range(burst)]
     spin_until(node, lambda: all(f.done() for f in futures), timeout_s=30.0, step_s=0.01)
     burst_answered = sum(f.done() for f in futures)
@@ -74,9 +79,12 @@ def hammer(duration_s: float, burst: int) -> dict:
         "sent": sent,
         "answered": answered,
         "unanswered": unanswered,
+        "changes_accepted": accepted,
+        "refused_overloaded": overloaded,
         "rate_per_s": sent / duration_s,
         "latency_p50_ms": 1e3 * lat[len(lat) // 2],
         "latency_p99_ms": 1e3 * lat[int(0.99 * (len(lat) - 1))],
+        "hammer_end_monotonic": hammer_end,
         "burst": burst,
         "burst_answered": burst_answered,
     }
@@ -143,12 +151,15 @@ def run_variant(label: str, source: Path | None, args) -> dict:
         result = json.loads(out.strip().splitlines()[-1])
         during = watch.diag[n_diag:] or watch.diag[-1:]
         last = watch.diag[-1]
+        # the reports up to the hammer's last request (CLOCK_MONOTONIC is one clock for every process of the host)
+        at_end = [d for d in during if d["_wall"] <= result["hammer_end_monotonic"]] or during
         result.update(
             label=label,
             node_alive=proc.alive(),
             p99_lateness_ms=1e3 * max(float(d["p99_lateness_s"]) for d in during),
             max_lateness_ms=1e3 * max(float(d["max_lateness_s"]) for d in during),
             max_lag_s=max(float(d["lag_s"]) for d in during),
+            end_lag_s=float(at_end[-1]["lag_s"]),
             overruns=int(last["overruns"]) - int(base["overruns"]),
             blocks=int(last["blocks_published"]) - int(base["blocks_published"]),
             probe_gaps=watch.gaps(),
@@ -180,6 +191,8 @@ def main() -> int:
         "sent",
         "answered",
         "unanswered",
+        "changes_accepted",
+        "refused_overloaded",
         "rate_per_s",
         "latency_p50_ms",
         "latency_p99_ms",
@@ -187,6 +200,7 @@ def main() -> int:
         "p99_lateness_ms",
         "max_lateness_ms",
         "max_lag_s",
+        "end_lag_s",
         "overruns",
         "blocks",
         "probe_gaps",

@@ -68,8 +68,7 @@ class CompanderSimNode(Node):
         values = declare_parameters(self, params.load_defaults())
         self.values = values
         self.lock = HandOffLock()  # the model, the pacer and the outputs: held for one block or one commit
-        # changes that rebuild the model wait while the stream is behind its schedule (0 when unpaced)
-        self.admission = Admission(behind_s=lambda: self.pacer.lag_ns(self.blocks, time.monotonic_ns()) / NS)
+        self.admission = Admission(behind_s=self._behind_s)  # changes that rebuild wait while the stream is late
         self.model_errors, self._model_error = 0, ""
         self.sim = build_simulator(values)
         fs = self.sim.fs_hz
@@ -114,6 +113,10 @@ class CompanderSimNode(Node):
         if recorder is not None:
             self.get_logger().info(f"recording to {recorder.path}")
         return recorder
+
+    def _behind_s(self) -> float:
+        """How far the stream is behind its schedule (s; 0 when unpaced), read by the serving thread."""
+        return self.pacer.lag_ns(self.blocks, time.monotonic_ns()) / NS
 
     def _wants_clock(self, rtf: float) -> bool:
         mode = self.values["publish_clock"]
