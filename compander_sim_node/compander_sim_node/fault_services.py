@@ -1,8 +1,9 @@
 """The inject / clear / list services. Faults take effect at the next sample the simulator produces.
 
 The handlers run in the node's service callback group, beside the stepping thread: the costly checks of a
-request (validation, stability, motor torque) run without the model lock, only the commit holds it. Every
-request is answered; an overloaded node answers with a refusal (compander_sim_node.admission).
+request (validation, stability, motor torque) and the new discretisation (Simulator.prepare) run without the model
+lock, only the commit holds it. Every request is answered; an overloaded node answers with a refusal
+(compander_sim_node.admission).
 """
 
 from __future__ import annotations
