@@ -12,9 +12,10 @@ Two token buckets, both refilled with the wall clock (time.monotonic_ns):
 - model changes (inject, clear, setpoint): at most ``changes_per_s`` sustained, ``change_burst`` at once (a change
   the stream could not find prepared, e.g. after the operating point moved, costs it a rediscretisation).
 And a feedback: while the stream is behind its schedule by more than ``max_behind_s`` (``behind_s()``, e.g. on a
-machine whose other jobs leave the node too little CPU) and services have used more than half the burst recently,
-changes that rebuild the model are refused until it has caught up, so a hammering client does not take CPU from a
-stream that is already late (a single change on a loaded machine still goes through).
+machine whose other jobs leave the node too little CPU) and services were busy (more than half the burst used, or
+a change taken within the last second), changes that rebuild the model are refused until it has caught up, so a
+hammering client does not take CPU from a stream that is already late (a single change on a loaded machine still
+goes through).
 """
 
 from __future__ import annotations
@@ -78,6 +79,7 @@ class Admission:
         self._busy = TokenBucket(busy_fraction * NS, burst_s * NS, clock)
         self._changes = TokenBucket(changes_per_s, change_burst, clock)
         self._behind_s, self.max_behind_s = behind_s, float(max_behind_s)
+        self._clock, self._last_change = clock, None
         self.refused = 0
 
     def refusal(self) -> str | None:
@@ -95,14 +97,18 @@ class Admission:
         """Reason to refuse a model change now (too many changes per second, or the stream is late, services were
         busy and the change ``rebuilds`` the model), or None (one change taken). A change that rebuilds nothing
         (e.g. a slower real_time_factor, which is what a late stream may need) is not held back by the lateness."""
-        behind = self._behind_s() if rebuilds and self._busy.available() < 0.5 * self._busy.capacity else 0.0
+        now = self._clock()
+        recent = self._last_change is not None and now - self._last_change < NS
+        busy = recent or self._busy.available() < 0.5 * self._busy.capacity
+        behind = self._behind_s() if rebuilds and busy else 0.0
         if behind > self.max_behind_s:
             self.refused += 1
             return (
-                f"overloaded: the stream is {behind:.3f} s behind its schedule and services used their share; "
+                f"overloaded: the stream is {behind:.3f} s behind its schedule and services were busy; "
                 "retry when it has caught up"
             )
         if self._changes.take():
+            self._last_change = now
             return None
         self.refused += 1
         return (

@@ -139,11 +139,12 @@ class FaultServices:
                 ids, index = self._sim.clear_all()
             else:
                 ids, index = [request.fault_id], self._sim.clear(request.fault_id)
+            listed = ",".join(str(i) for i in ids)
             self._on_change(int(index), clear_text(ids))
         response.success = True
         response.cleared_ids = [int(i) for i in ids]
         response.effective_sample_index = int(index)
-        response.message = f"cleared fault(s) {','.join(str(i) for i in ids)} from sample {index}"
+        response.message = f"cleared fault(s) {listed} from sample {index}"
         return response
 
     def _list(self, request, response):

@@ -87,10 +87,13 @@ def test_changes_wait_while_the_stream_is_behind_but_a_slower_pace_does_not():
     adm = Admission(burst_s=2.0, behind_s=lambda: behind[0], max_behind_s=0.25, clock=lambda: now[0])
     assert adm.change_refusal() is None
     behind[0] = 0.3
+    now[0] += 2_000_000_000
     assert adm.change_refusal() is None  # late (e.g. a loaded machine), but the services were idle: one goes through
-    adm.done(1_500_000_000)  # 1.5 s of service CPU: a client hammering changes
-    reason = adm.change_refusal()
+    reason = adm.change_refusal()  # a second one within a second
     assert reason is not None and "0.300 s behind" in reason and adm.refused == 1
+    now[0] += 2_000_000_000
+    adm.done(1_500_000_000)  # 1.5 s of service CPU: a client hammering
+    assert "behind" in adm.change_refusal() and adm.refused == 2
     assert adm.change_refusal(rebuilds=False) is None  # e.g. a lower real_time_factor, what a late stream needs
     behind[0] = 0.0
     assert adm.change_refusal() is None
