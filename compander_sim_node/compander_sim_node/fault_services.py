@@ -1,8 +1,9 @@
 """The inject / clear / list services. Faults take effect at the next sample the simulator produces.
 
 The handlers run in the node's service callback group, beside the stepping thread: the costly checks of a
-request (validation, stability, motor torque) run without the model lock, only the commit holds it. Every
-request is answered; an overloaded node answers with a refusal (compander_sim_node.admission).
+request (validation, stability, motor torque) and the new discretisation (Simulator.prepare) run without the model
+lock, only the commit holds it. Every request is answered; an overloaded node answers with a refusal
+(compander_sim_node.admission).
 """
 
 from __future__ import annotations
@@ -100,6 +101,7 @@ class FaultServices:
         reason = self._admission.change_refusal()
         if reason is not None:
             return self._refuse(response, "inject", reason)
+        self._sim.prepare(pending)  # the rediscretisation, here instead of in the stream thread
         with self._lock:
             try:
                 rec = self._sim.commit(pending)
@@ -114,19 +116,25 @@ class FaultServices:
 
     def _clear(self, request, response):
         hint = "set all=true to clear every fault"
+        try:
+            check_clear(self._sim, request.fault_id, request.all)
+        except ValueError as exc:
+            return self._refused(response, "clear", exc, hint)
+        ids = [r.id for r in self._sim.active_faults] if request.all else [request.fault_id]
+        if not ids:
+            response.success = True
+            response.message = "no fault was active; nothing changed"
+            response.effective_sample_index = self._sim.sample_index
+            return response
+        reason = self._admission.change_refusal()
+        if reason is not None:
+            return self._refuse(response, "clear", reason)
+        self._sim.prepare(clear=tuple(ids))  # the rediscretisation, here instead of in the stream thread
         with self._lock:
-            try:
+            try:  # again under the lock: a rollback of the stream may have cleared the faults meanwhile
                 check_clear(self._sim, request.fault_id, request.all)
             except ValueError as exc:
                 return self._refused(response, "clear", exc, hint)
-            if request.all and not self._sim.active_faults:
-                response.success = True
-                response.message = "no fault was active; nothing changed"
-                response.effective_sample_index = self._sim.sample_index
-                return response
-            reason = self._admission.change_refusal()
-            if reason is not None:
-                return self._refuse(response, "clear", reason)
             if request.all:
                 ids, index = self._sim.clear_all()
             else:
