@@ -71,6 +71,9 @@ class CompanderSimNode(Node):
         self.admission = Admission(behind_s=self._behind_s)  # changes that rebuild wait while the stream is late
         self.model_errors, self._model_error = 0, ""
         self.sim = build_simulator(values)
+        # the first discretisation and mesh excitation are built now, not in the first block: that block took
+        # ~0.1 s in a fresh process (0.25 s under load), so the first dozen paced blocks started late
+        self.sim.prepare()
         fs = self.sim.fs_hz
         self.block_n = max(1, round(values["block_duration_s"] * fs))
         self.samples = SampleClock(self.get_clock().now().nanoseconds, fs)
