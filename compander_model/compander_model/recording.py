@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from .sensors import KeyphasorEvents
+
 FORMAT = "compander-run/1"
 """The ``format`` attribute of a stored run (bumped when the layout changes)."""
 
@@ -456,6 +458,12 @@ class EventLog:
     def add(self, events) -> None:
         """Simulator KeyphasorEvents of one block."""
         if not events:
+            return
+        if isinstance(events, KeyphasorEvents):  # the simulator's arrays: no event objects
+            for r, shaft in enumerate(events.shafts):
+                sel = events.row == r
+                if sel.any():
+                    self._parts.setdefault(shaft, []).append((events.sample_index[sel], events.fraction[sel]))
             return
         shafts = np.array([ev.shaft for ev in events])
         index = np.fromiter((ev.sample_index for ev in events), np.int64, len(events))

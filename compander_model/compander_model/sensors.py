@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +39,42 @@ class KeyphasorEvent:
     time_s: float
 
 
+class KeyphasorEvents(Sequence):
+    """The keyphasor events of one block, in time order, held as arrays; indexing and iteration give
+    :class:`KeyphasorEvent` objects (made on access, so a consumer of the arrays, e.g. the dataset writer, makes none).
+
+    ``shafts``: the shaft names; ``row``: each event's index into them; ``sample_index`` (int64), ``fraction``,
+    ``time_s`` (float64): as in KeyphasorEvent.
+    """
+
+    __slots__ = ("shafts", "row", "sample_index", "fraction", "time_s")
+
+    def __init__(self, shafts, row: np.ndarray, sample_index: np.ndarray, fraction: np.ndarray, time_s: np.ndarray):
+        self.shafts, self.row, self.sample_index, self.fraction, self.time_s = shafts, row, sample_index, fraction, time_s
+
+    def __len__(self) -> int:
+        return self.row.size
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        return KeyphasorEvent(
+            self.shafts[self.row[k]], int(self.sample_index[k]), float(self.fraction[k]), float(self.time_s[k])
+        )
+
+    def __iter__(self) -> Iterator[KeyphasorEvent]:
+        shafts = self.shafts
+        for r, i, f, t in zip(self.row.tolist(), self.sample_index.tolist(), self.fraction.tolist(),
+                              self.time_s.tolist(), strict=True):  # fmt: skip
+            yield KeyphasorEvent(shafts[r], i, f, t)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Sequence) and list(self) == list(other)
+
+    def __repr__(self) -> str:
+        return f"KeyphasorEvents({list(self)!r})"
+
+
 class KeyphasorDetector:
     """Finds the instants where a shaft's own-sense angle passes keyphasor_angle + 2 pi k.
 
@@ -49,32 +86,31 @@ class KeyphasorDetector:
         self.angle = angle_rad
         self.width = pulse_width_rad
         self.fs = fs_hz
-        self._last = None  # (angles of the previous sample, its index)
+        self._last = None  # (angles in turns of the previous sample, its whole turns)
 
     def process(self, angles: np.ndarray, first_index: int):
-        """angles: (n_shafts, n) own-sense angles (rad). Returns (events list, pulse array (n_shafts, n))."""
+        """angles: (n_shafts, n) own-sense angles (rad). Returns (KeyphasorEvents, pulse array (n_shafts, n))."""
         rel = (angles - self.angle) * (1.0 / (2.0 * math.pi))
         turns = np.floor(rel)
         pulse = ((rel - turns) < self.width / (2.0 * math.pi)).astype(np.float64)
-        if rel.shape[1] == 0:
-            return [], pulse
-        last = rel[:, -1].copy()
+        n = rel.shape[1]
+        if n == 0:
+            return self._events(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0)), pulse
+        # a crossing between samples k-1 and k: the whole turns grew (sample -1 is the previous block's last)
+        rows, cols = np.nonzero(turns[:, 1:] > turns[:, :-1])
+        cols += 1
+        prev_rel = rel[rows, cols - 1]
         if self._last is not None:
-            prev_rel = np.concatenate([self._last[:, None], rel[:, :-1]], axis=1)
-            base = first_index - 1
-        else:
-            prev_rel = rel[:, :-1]
-            rel, turns = rel[:, 1:], turns[:, 1:]
-            base = first_index
-        self._last = last
-        rows, cols = np.nonzero(turns > np.floor(prev_rel))
-        frac = (turns[rows, cols] - prev_rel[rows, cols]) / (rel[rows, cols] - prev_rel[rows, cols])
+            first = np.flatnonzero(turns[:, 0] > self._last[1])
+            rows, cols = np.concatenate([first, rows]), np.concatenate([np.zeros(first.size, np.intp), cols])
+            prev_rel = np.concatenate([self._last[0][first], prev_rel])
+        self._last = (rel[:, -1].copy(), turns[:, -1].copy())
+        frac = (turns[rows, cols] - prev_rel) / (rel[rows, cols] - prev_rel)
         frac = np.clip(frac, 0.0, np.nextafter(1.0, 0.0))
-        index = base + cols
+        index = first_index - 1 + cols
+        return self._events(rows, index, frac), pulse
+
+    def _events(self, rows: np.ndarray, index: np.ndarray, frac: np.ndarray) -> KeyphasorEvents:
         times = (index + frac) / self.fs
         order = np.argsort(times, kind="stable")
-        events = [
-            KeyphasorEvent(self.shafts[r], int(i), float(f), float(t))
-            for r, i, f, t in zip(rows[order], index[order], frac[order], times[order], strict=True)
-        ]
-        return events, pulse
+        return KeyphasorEvents(self.shafts, rows[order], index[order].astype(np.int64), frac[order], times[order])

@@ -32,7 +32,7 @@ from .motor import SpeedController
 from .operating import resting_state, static_state, steady_state
 from .params import INERTIAS, SHAFTS, load_parameters
 from .residual import residual_imbalances
-from .sensors import PROBE_CHANNELS, KeyphasorDetector, to_volts
+from .sensors import PROBE_CHANNELS, KeyphasorDetector, KeyphasorEvents, to_volts
 from .statespace import input_matrix, output_matrix, system_matrix
 from .stepper import Discretization, noise_factor, van_loan
 from .validate import in_range
@@ -75,7 +75,7 @@ class Block:
     probes: np.ndarray
     speeds: np.ndarray
     keyphasor_pulse: np.ndarray
-    keyphasor_events: list
+    keyphasor_events: KeyphasorEvents  # a Sequence of KeyphasorEvent
     accelerations: np.ndarray  # casing accelerometers (casing.CHANNELS), m/s^2
 
     @property
