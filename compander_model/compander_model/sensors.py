@@ -50,7 +50,8 @@ class KeyphasorEvents(Sequence):
     __slots__ = ("shafts", "row", "sample_index", "fraction", "time_s")
 
     def __init__(self, shafts, row: np.ndarray, sample_index: np.ndarray, fraction: np.ndarray, time_s: np.ndarray):
-        self.shafts, self.row, self.sample_index, self.fraction, self.time_s = shafts, row, sample_index, fraction, time_s
+        self.shafts, self.row, self.sample_index = shafts, row, sample_index
+        self.fraction, self.time_s = fraction, time_s
 
     def __len__(self) -> int:
         return self.row.size
