@@ -72,16 +72,17 @@ class ProcessNoise:
         # not depend on the sensor model
         self.rng_sensor = _stream(np.random.SeedSequence(int(seed), spawn_key=(STREAM_KEY, 1)))
 
-    def draw(self, rank, n: int) -> np.ndarray:
-        """(rank, n) float32 standard normals, time-major; ``rank`` an int, or (model rank, total rank) for the split
-        factor."""
+    def draw(self, rank, n: int) -> list[np.ndarray]:
+        """Time-major float32 standard normals, as the stepper takes them (``Discretization.run``, no copy): [(n, rank)]
+        for an int ``rank``; for the split factor (model rank, total rank): [(n, model rank)] from the model's stream,
+        then (n, total - model) from the sensor stream when that is not empty."""
         if isinstance(rank, tuple):
             model, total = rank
-            u = np.empty((total, n), np.float32)
-            u[:model] = self.rng.standard_normal((n, model), dtype=np.float32).T
-            u[model:] = self.rng_sensor.standard_normal((n, total - model), dtype=np.float32).T
+            u = [self.rng.standard_normal((n, model), dtype=np.float32)]
+            if total > model:
+                u.append(self.rng_sensor.standard_normal((n, total - model), dtype=np.float32))
             return u
-        return self.rng.standard_normal((n, rank), dtype=np.float32).T
+        return [self.rng.standard_normal((n, rank), dtype=np.float32)]
 
 
 def _stream(seq: np.random.SeedSequence) -> np.random.Generator:

@@ -100,7 +100,7 @@ class Discretization:
         if self.gamma is not None:
             self.n_in = self.gamma.shape[1]
             self._drive, self._toeplitz = self._input_tables()
-            self._toeplitz32: np.ndarray | None = None
+            self._splits: dict = {}  # per-input-block tables (_split_tables)
             self._modal = _ModalChunks.build(a, self.phi, self.gamma, self.chunk, self._drive)
             self._free_powers = np.concatenate(
                 [np.linalg.matrix_power(self.phi_chunk, k).T for k in range(FREE_STRIDE)], axis=1
@@ -137,16 +137,9 @@ class Discretization:
                 toep[i, :, :, k] = markov[k - 1 - i].T
         return drive, np.ascontiguousarray(toep.reshape(m * nu, no * m))
 
-    def _toeplitz_in(self, dtype) -> np.ndarray:
-        """The Toeplitz table in the inputs' precision (float32 made once, on first use)."""
-        if dtype == np.float64:
-            return self._toeplitz
-        if self._toeplitz32 is None:
-            self._toeplitz32 = self._toeplitz.astype(np.float32)
-        return self._toeplitz32
-
-    def _chunk_starts(self, x0: np.ndarray, flat: np.ndarray, chunks: int) -> np.ndarray:
-        """(chunks + 1, n_state) states at the chunk starts: x_(j+1) = Phi^m x_j + Drive^T u_j, x_0 = x0.
+    def _chunk_starts(self, x0: np.ndarray, flats: list, tables: list, chunks: int) -> np.ndarray:
+        """(chunks + 1, n_state) states at the chunk starts: x_(j+1) = Phi^m x_j + Drive^T u_j, x_0 = x0 (u_j: the
+        chunk's inputs, one row of ``flats`` per input block, with ``tables`` from :meth:`_split_tables`).
 
         Free part Phi^(m j) x0: every FREE_STRIDE-th start by a short loop, the others from it with one product
         against the stacked powers. Forced part: in modal coordinates (:class:`_ModalChunks`), one first-order
@@ -159,9 +152,9 @@ class Discretization:
             coarse[j] = self._phi_stride @ coarse[j - 1]
         starts = (coarse @ self._free_powers).reshape(-1, ns)[: chunks + 1]
         if self._modal is not None:
-            self._modal.add_forced(starts, flat)
+            self._modal.add_forced(starts, flats, [t[2] for t in tables])
             return starts
-        forced_state = flat @ self._drive
+        forced_state = sum(flat @ drive for flat, (_, drive, _) in zip(flats, tables, strict=True))
         acc = np.zeros(ns)
         for j in range(chunks):
             acc = self.phi_chunk @ acc + forced_state[j]
@@ -179,10 +172,12 @@ class Discretization:
 
         The chunk start states are propagated with Phi^chunk, then BATCH chunks at a time are expanded with one
         matrix product against the output table (the table is read once per batch, not once per chunk).
-        ``u`` (n_u, n): the per-sample inputs (only with ``gamma``); u[:, k] acts between samples k and k+1.
+        ``u``: the per-sample inputs (only with ``gamma``), (n_u, n) with u[:, k] acting between samples k and k+1; or
+        a sequence of time-major blocks (n, n_g) whose widths add up to n_u, in gamma's column order (the process-noise
+        draws as drawn: a time-major block is the chunked input layout itself, so nothing is copied).
         """
         if u is not None:
-            return self._run_driven(x0, n, u)
+            return self._run_driven(x0, n, self._input_parts(n, u))
         m = self.chunk
         full, rest = divmod(n, m)
         starts = np.empty((full + 1, self.n_state))
@@ -199,27 +194,59 @@ class Discretization:
             y[:, full * m :] = (starts[full] @ self.table[:, cols]).reshape(self.n_out, rest)
         return y, self.power(rest) @ starts[full]
 
-    def _run_driven(self, x0: np.ndarray, n: int, u: np.ndarray):
+    def _input_parts(self, n: int, u) -> list[np.ndarray]:
         if self.gamma is None:
             raise ValueError("per-sample inputs need a Discretization built with gamma")
-        m, nu = self.chunk, self.n_in
-        if u.shape != (nu, n):
-            raise ValueError(f"u must have shape ({nu}, {n}), got {u.shape}")
+        if isinstance(u, np.ndarray):
+            if u.shape != (self.n_in, n):
+                raise ValueError(f"u must have shape ({self.n_in}, {n}), got {u.shape}")
+            return [np.ascontiguousarray(u.T)]
+        parts = [np.ascontiguousarray(p) for p in u]
+        if any(p.ndim != 2 or p.shape[0] != n for p in parts) or sum(p.shape[1] for p in parts) != self.n_in:
+            shapes = [p.shape for p in parts]
+            raise ValueError(f"u blocks must have shapes ({n}, n_g) with n_g adding up to {self.n_in}, got {shapes}")
+        return parts
+
+    def _split_tables(self, widths: tuple[int, ...], dtype) -> list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+        """Per input block of ``widths`` columns: (Toeplitz, Drive, modal drive) rows of its inputs, for the chunked
+        layout of a time-major block (chunk j, row i * n_g + q); the Toeplitz table in the inputs' precision, the
+        others float64 (the state recursion stays float64: float32 modal increments would save 1.1 ms CPU per simulated
+        s but cost 1.5e-6 of the forced response's peak-to-peak, against 6e-8 now). Cached per (widths, dtype)."""
+        key = (widths, np.dtype(dtype).char)
+        if key not in self._splits:
+            m, out, lo = self.chunk, [], 0
+            for w in widths:
+
+                def rows(table, w=w, lo=lo):
+                    return np.ascontiguousarray(table.reshape(m, self.n_in, -1)[:, lo : lo + w].reshape(m * w, -1))
+
+                modal = None if self._modal is None else rows(self._modal.drive_modal)
+                out.append((rows(self._toeplitz).astype(dtype), rows(self._drive), modal))
+                lo += w
+            self._splits[key] = out
+        return self._splits[key]
+
+    def _run_driven(self, x0: np.ndarray, n: int, parts: list[np.ndarray]):
+        m = self.chunk
         chunks = -(-n // m)
-        dtype = np.float32 if u.dtype == np.float32 else np.float64
-        flat = np.zeros((chunks, m * nu), dtype)  # chunk j, row i * n_u + q = u[q, j m + i] (zero past n)
-        flat.reshape(chunks * m, nu)[:n] = u.T
-        starts = self._chunk_starts(x0, flat, chunks)
+        dtype = np.float32 if all(p.dtype == np.float32 for p in parts) else np.float64
+        inputs = [p.astype(dtype, copy=False) for p in parts]
+        if chunks * m != n:  # zero inputs past n (a copy only for a partial last chunk)
+            inputs = [np.concatenate([p, np.zeros((chunks * m - n, p.shape[1]), dtype)]) for p in inputs]
+        flats = [p.reshape(chunks, m * p.shape[1]) for p in inputs]  # chunk j, row i n_g + q: input q, sample j m + i
+        tables = self._split_tables(tuple(p.shape[1] for p in parts), dtype)
+        starts = self._chunk_starts(x0, flats, tables, chunks)
         y_all = starts[:chunks] @ self.table
-        y_all += flat @ self._toeplitz_in(dtype)
+        for flat, (toeplitz, _, _) in zip(flats, tables, strict=True):
+            y_all += flat @ toeplitz
         y = y_all.reshape(chunks, self.n_out, m).transpose(1, 0, 2).reshape(self.n_out, chunks * m)[:, :n]
         rest = n - (chunks - 1) * m if chunks else 0
         if rest == m or chunks == 0:
             return np.ascontiguousarray(y), starts[chunks]
         # the last chunk was padded with zero inputs: step its real part from its start state
         x = starts[chunks - 1]
-        uu = u[:, (chunks - 1) * m :]
-        x_end = self.power(rest) @ x + self._drive[(m - rest) * nu :].T @ uu.T.reshape(-1)
+        uu = np.concatenate([p[n - rest : n] for p in parts], axis=1)  # (rest, n_u): row i * n_u + q when flattened
+        x_end = self.power(rest) @ x + self._drive[(m - rest) * self.n_in :].T @ uu.reshape(-1)
         return np.ascontiguousarray(y), x_end
 
 
@@ -272,14 +299,17 @@ class _ModalChunks:
         rows = slice(reach[0], reach[-1] + 1) if reach[-1] - reach[0] + 1 == reach.size else reach  # a slice: no copy
         return cls(rows, lam_m, drive_modal.reshape(g.shape[0], -1), back.reshape(-1, reach.size))
 
-    def add_forced(self, starts: np.ndarray, flat: np.ndarray) -> None:
-        """starts[1:, R] += forced chunk-start states of the inputs ``flat`` (chunks, m n_u)."""
-        chunks, gsize = flat.shape[0], self.GROUP
+    def add_forced(self, starts: np.ndarray, flats: list, drives: list) -> None:
+        """starts[1:, R] += forced chunk-start states of the inputs ``flats`` (per input block (chunks, m n_g), with
+        its rows of ``drive_modal`` in ``drives``)."""
+        chunks, gsize = flats[0].shape[0], self.GROUP
         if chunks == 0:
             return
         groups = -(-chunks // gsize)
-        inc = np.zeros((groups * gsize, self.lam_group.size), complex)  # modal increment of each chunk
-        inc[:chunks] = (flat @ self.drive_modal).view(complex)
+        acc = np.zeros((groups * gsize, 2 * self.lam_group.size))  # modal increment of each chunk (re, im)
+        for flat, drive in zip(flats, drives, strict=True):
+            acc[:chunks] += flat @ drive
+        inc = acc.view(complex)
         # f[q, n, k]: chunk k of group n from the group's own increments (zero group start), k = 0..GROUP
         f = np.matmul(inc.reshape(groups, gsize, -1).transpose(2, 0, 1), self.within)
         sigma = np.empty((groups, gsize, self.lam_group.size), complex)
