@@ -40,10 +40,11 @@ per chunk written: 32768 -> 65536 cut the writer's CPU by a third (2026-12-16, a
 
 WAVEFORM_CODEC = {"name": "blosc", "configuration": {"cname": "lz4", "clevel": 5, "shuffle": "shuffle"}}
 """Compressor of the waveform arrays: Blosc LZ4 with byte shuffle (numcodecs, a zarr dependency; every zarr/xarray
-reads it). Measured side by side on a noisy float32 run: 0.53 of the raw size for +3 ms CPU per simulated s (~3 % of
-a run); zstd level 1 gives 0.60 at about twice the writer's CPU. Half the bytes to an object store or NFS, and half the
-output bandwidth the dataset needs at its goal rate. Noise fills the low mantissa bytes; the shuffle groups the
-predictable high bytes."""
+reads it). Measured side by side on a noisy float32 10 s run (2026-12-16, 2-core Xeon 2.0 GHz, best of 5; the writer
+alone, no stepping): 0.60 of the raw size (probes 0.75, speeds 0.40, accelerometers 0.85, keyphasor pulse 0.01) for
+9.8 ms CPU per simulated s against 7.7 uncompressed (+2.1 ms, ~3 % of a run); LZ4 level 1 the same, bitshuffle 0.54 for
++3 ms. 40 % fewer bytes to a disk, NFS or an object store, and 40 % less of the output bandwidth the dataset needs at
+its goal rate. Noise fills the low mantissa bytes; the shuffle groups the predictable high bytes."""
 
 DTYPES = ("float32", "float64")
 
@@ -549,6 +550,7 @@ class RunWriter:
                 dtype=self.dtype,
                 compressors=WAVEFORM_CODEC,
                 fill_value=np.nan,
+                config={"write_empty_chunks": True},  # a waveform chunk is never all NaN: skip zarr's check of it
                 dimension_names=(dims.get(name, f"{name}_channel"), "sample"),
             )
             self.buffers[name] = np.empty((len(channels), self.chunk), self.dtype)
