@@ -234,7 +234,8 @@ def breakdown(sc, params, tmp: Path) -> None:
 
         cost[name] = _best(one) / dur * 1e3
         if case is process:
-            rank = one()._ranks[1]
+            driven = one()
+            rank = driven._ranks[1]
     keep = _KeepSink()
     sim = make_simulator(sc, params)
     run_scenario(sc, params, keep, sim=sim)
@@ -256,22 +257,62 @@ def breakdown(sc, params, tmp: Path) -> None:
     gen = NoiseGenerator(sc.noise, len(groups["probes"][0]), len(groups["speeds"][0]), seed=1)
     measurement = _best(lambda: (gen.probe(fs), gen.speed(fs))) * 1e3
     raw = sum(len(c) for c, _ in groups.values()) * fs * 4
+    free_ms, toeplitz_ms = _products(driven._disc, fs, sc.block_n)
+    raw_ms = _raw_write(keep.blocks, tmp) / dur * 1e3
     bare_cost = cost[cases[0][0]]
     parts = [
-        ("stepping + sensors", bare_cost, "deterministic stepping"),
+        ("stepping + sensors", bare_cost, f"deterministic stepping; with process excitation its free-response "
+         f"product alone (float64 BLAS) {free_ms:.1f} ms"),
         ("process excitation", cost[cases[1][0]] - bare_cost, f"its draws alone: {rank} normals a sample, "
-         f"{draw_process:.1f} ms"),
+         f"{draw_process:.1f} ms; the in-chunk Toeplitz product alone (float32 BLAS) {toeplitz_ms:.1f} ms"),
         ("measurement noise", cost[cases[2][0]] - cost[cases[1][0]], f"the generator alone {measurement:.1f} ms, "
-         f"of which draws ({noisy} normals a sample) {draw_noise:.1f} ms"),
-        ("float32 Zarr writing", cost["+ float32 Zarr writing"], f"{raw / 1e6:.1f} MB a simulated s"),
+         f"of which draws ({noisy} normals a sample) {draw_noise:.1f} ms, the rest its ARMA filter"),
+        ("float32 Zarr writing", cost["+ float32 Zarr writing"], f"{raw / 1e6:.1f} MB a simulated s; the same "
+         f"bytes as plain files, uncompressed, {raw_ms:.1f} ms"),
     ]  # fmt: skip
     for name, ms, floor in parts:
         print(f"    {name:<22} {ms:6.1f} ms   ({floor})")
     total = sum(p[1] for p in parts)
+    floors = draw_process + toeplitz_ms + free_ms + draw_noise + raw_ms
     print(
         f"    total {total:.1f} ms per simulated s = {1e3 / total:.0f}x real time a core; 400x aggregate on 2 cores "
-        f"needs <= 5.0 ms a core, below the process-excitation draws alone ({draw_process:.1f} ms)"
+        f"needs <= 5.0 ms a core, below the process-excitation draws alone ({draw_process:.1f} ms); the floors "
+        f"above (all draws, the two BLAS products, plain file writes) add up to {floors:.1f} ms = "
+        f"{2e3 / floors:.0f}x on 2 cores"
     )
+
+
+def _products(disc, fs: int, block_n: int) -> tuple[float, float]:
+    """CPU ms per simulated s of the driven stepper's two BLAS products alone, block by block as a run does them: the
+    free response (chunk starts x the output table, float64) and the in-chunk Toeplitz product of the inputs
+    (float32)."""
+    chunks, blocks = block_n // disc.chunk, max(1, fs // block_n)
+    starts = np.random.default_rng(0).standard_normal((chunks, disc.n_state))
+    toeplitz = disc._toeplitz.astype(np.float32)
+    flat = np.random.default_rng(1).standard_normal((chunks, toeplitz.shape[0]), dtype=np.float32)
+
+    def free():
+        for _ in range(blocks):
+            starts @ disc.table
+
+    def forced():
+        for _ in range(blocks):
+            flat @ toeplitz
+
+    scale = 1e3 * fs / (blocks * chunks * disc.chunk)
+    return _best(free) * scale, _best(forced) * scale
+
+
+def _raw_write(blocks, tmp: Path) -> float:
+    """CPU s to write the blocks' float32 bytes as one plain file per group (the kernel's share of any writer)."""
+
+    def write():
+        for name in blocks[0][0]:
+            with open(tmp / f"raw_{name}", "wb") as f:
+                for arrays, _ in blocks:
+                    f.write(np.ascontiguousarray(arrays[name], np.float32).tobytes())
+
+    return _best(write)
 
 
 def main() -> None:

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg.blas import dgemm as _dgemm
 
 from . import measurement_chain, tooth_defects, tvms
 from .contact import mesh_vectors, static_deflections
@@ -97,8 +98,16 @@ class _Source:
         n = y.shape[1]
         u = (self.phase(turns) + (self.ratio * dturns) * np.arange(n)) % 1.0
         if self.table is None:
-            arg = (2.0 * math.pi) * np.outer(self.m, u)
-            y += self.direct @ np.vstack([np.cos(arg), np.sin(arg)])
+            k = self.m.size
+            arg = np.multiply.outer(self.m, u)
+            arg *= 2.0 * math.pi
+            basis = np.empty((2 * k, n))
+            np.cos(arg, out=basis[:k])
+            np.sin(arg, out=basis[k:])
+            if y.flags.c_contiguous and y.dtype == np.float64:  # y^T += basis^T direct^T in place: no temporary
+                _dgemm(1.0, basis.T, self.direct.T, 1.0, y.T, overwrite_c=True)
+            else:
+                y += self.direct @ basis
             return
         g = self.table.shape[1] - 1
         pos = u * g
