@@ -533,10 +533,14 @@ class Simulator:
         probes, speeds, angles, accels = y[:12], y[12:20], y[20:23], y[23:]
         for row, shaft in enumerate(SHAFTS):
             angles[row] += ROTATION_SENSE[shaft] * self._offset[Q_SHAFT[shaft]]
-        if not self._noise_config.is_silent:
-            probes += self._noise.probe(n)
-            speeds += self._noise.speed(n)
-            accels += self._noise.accel(n)
+        c = self._noise_config
+        if not c.is_silent:  # a group whose levels are all zero draws nothing: skipping its zeros changes no number
+            if c.probe_white_m or c.probe_ar_m:
+                probes += self._noise.probe(n)
+            if c.speed_white_rad_s or c.speed_ar_rad_s:
+                speeds += self._noise.speed(n)
+            if c.accel_white_m_s2:
+                accels += self._noise.accel(n)
         if self.probe_output == "volts":
             probes = to_volts(self.params, probes)
         events, pulse = self._keyphasor.process(angles, first)
