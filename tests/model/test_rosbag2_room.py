@@ -146,3 +146,20 @@ def test_log_time_order_refuses_a_chunk_changed_after_opening(tmp_path):
     with pytest.raises(ReaderError, match="corrupt data"):
         for _m in bag.messages(log_time_order=True):
             pass
+
+
+def test_bag_room_and_replay_do_not_load_the_physics():
+    """The bag room, the argument helpers and the node's replay import without numpy/scipy's linear algebra
+    (compander_model's physics names load on first use): the replay's start-up CPU was 1.7 s, now ~0.1 s."""
+    code = (
+        "import sys, importlib.util as u\n"
+        "import compander_model.rosbag2, compander_model.cli_args, compander_model.rosbag2.__main__\n"
+        "if u.find_spec('rclpy') is not None:\n"
+        "    import compander_sim_node.replay\n"
+        "print(sorted(m for m in ('scipy', 'compander_model.simulator') if m in sys.modules))\n"
+        "import compander_model as cm\n"
+        "print(all(getattr(cm, n) is not None for n in cm.__all__), cm.Simulator.__module__)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split("\n")
+    assert out[0] == "[]", out
+    assert out[1] == "True compander_model.simulator", out
