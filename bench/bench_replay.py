@@ -4,6 +4,7 @@
     source tools/ros_env.sh
     python bench/bench_replay.py [--bag BAG] [--seconds 5] [--rounds 5] [--compare NAME=DIR ...] [--trace]
                                  [--listener-slice default|short|both]
+                                 [--drop-topic TOPIC ...]
     python bench/bench_replay.py --wakeups [--rounds 3]
 
 Records ``--seconds`` of a node run (offline recorder, 0.1 um probe noise, zstd) unless ``--bag`` is given,
@@ -13,8 +14,9 @@ the share of inter-message intervals within 2 ms of the recorded ones, timed by 
 CPU time and its own publish lateness. ``--trace`` times each of the replay's publish calls and reads and
 says where the late intervals arose (late publish calls or late delivery; a block's first message or a later
 one; the spread of a block as published, at DDS reception and in the callbacks). ``--listener-slice`` gives
-this process's threads a 0.1 ms EEVDF slice (Linux >= 6.12). ``--wakeups`` measures the scheduler wake-up of
-a thread due every 20 ms alone (no ROS): sleeping vs spinning the last 0.5 / 1.5 ms, default vs 0.1 ms slice.
+this process's threads a 0.1 ms EEVDF slice (Linux >= 6.12). ``--drop-topic`` replays without that topic
+(six messages a block -> five). ``--wakeups`` measures the scheduler wake-up of a thread due every 20 ms
+alone (no ROS): sleeping vs spinning the last 0.5 / 1.5 ms, default vs 0.1 ms slice.
 ``--compare NAME=DIR`` adds a replay of another
 checkout (``DIR`` = a tree with its ``compander_model/`` and ``compander_sim_node/``, e.g.
 ``git archive main compander_model compander_sim_node | tar -x -C /tmp/base``): its
@@ -199,7 +201,9 @@ def _breakdown(recorded, got, sent) -> str:
     )
 
 
-def _replay_once(node, plan, recorded, bag: Path, env: dict[str, str], trace: bool) -> tuple[float, ...]:
+def _replay_once(
+    node, plan, recorded, bag: Path, env: dict[str, str], trace: bool, dropped: bool = False
+) -> tuple[float, ...]:
     """One replay into ``node``: shares of the inter-message intervals within 2 ms of the recorded ones (callback
     times, DDS reception stamps), p99 and max of the callback-time error (s), the replay's CPU time (s)."""
     import ros_harness
@@ -221,7 +225,7 @@ def _replay_once(node, plan, recorded, bag: Path, env: dict[str, str], trace: bo
             )
         )
     argv = [sys.executable, "-c", REPLAY_TRACED if trace else REPLAY, str(bag), "--wait-subscribers", "1"]
-    argv += ["--delay", "0.5"]
+    argv += ["--delay", "0.5", *(["--topics", *plan.topics] if dropped else [])]
     with tempfile.NamedTemporaryFile("r", suffix=".trace") as trace_file:
         env = {**env, "BENCH_REPLAY_TRACE": trace_file.name}
         proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -310,6 +314,7 @@ def main() -> None:
         default="default",
         help="the listener's threads at the default or a 0.1 ms scheduler slice (both: alternate)",
     )
+    ap.add_argument("--drop-topic", action="append", default=[], metavar="TOPIC", help="replay without it")
     ap.add_argument("--wakeups", action="store_true", help="only the scheduler wake-up test (no ROS)")
     ap.add_argument("--trace", action="store_true", help="time every publish call: where late intervals come from")
     args = ap.parse_args()
@@ -333,6 +338,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         bag = args.bag or _record(Path(tmp) / "bench_replay", args.seconds)
         plan = open_bag(str(bag))
+        if args.drop_topic:
+            if set(args.drop_topic) - set(plan.topics):
+                raise SystemExit(f"--drop-topic: the bag has {', '.join(plan.topics)}")
+            plan = open_bag(str(bag), topics=[t for t in plan.topics if t not in args.drop_topic])
         recorded = list(iter_messages(plan))
         rclpy.init(domain_id=lease.domain_id)
         node = rclpy.create_node("bench_replay_listener")
@@ -349,7 +358,7 @@ def main() -> None:
                         request_short_slice(sl, int(tid))  # the listener's threads (rclpy's, DDS's)
                     cpu0 = _children_cpu_s()
                     within, within_rx, p99, worst, own = _replay_once(
-                        node, plan, recorded, bag, variants[name], args.trace
+                        node, plan, recorded, bag, variants[name], args.trace, bool(args.drop_topic)
                     )
                     cpu = _children_cpu_s() - cpu0
                     results[(name, sl)].append((within, within_rx, p99, worst, cpu))
