@@ -15,7 +15,8 @@ throughput: the same runs (default noise + process excitation, float32 to disk) 
   (getrusage of this process and of the reaped cluster processes: start-up, imports, scheduler, workers) next to
   the CPU of the runs themselves, the cluster start-up and the steady-state scheduler overhead per run; then one
   run's CPU per simulated second part by part (stepping, process excitation, measurement noise, Zarr) with the
-  floor of each (its Gaussian draws alone, the bytes written).
+  floor of each: the Gaussian draws alone, the driven stepper's two BLAS products alone (free response float64,
+  in-chunk Toeplitz float32, block by block as a run does them), the same bytes written as plain files.
 """
 
 from __future__ import annotations
@@ -222,20 +223,17 @@ def breakdown(sc, params, tmp: Path) -> None:
         ("+ process excitation", process),
         ("+ measurement noise", sc),
     )
-    cost = {}
+    cost = {name: np.inf for name, _ in cases}
     print(f"  one {dur:g} s run ({sc.faults[0].spec.kind if sc.faults else 'healthy'}), CPU ms per simulated s:")
-    rank = 0
-    for name, case in cases:
-
-        def one(case=case):
-            sim = make_simulator(case, params)
+    for _ in range(3):  # the cases interleaved, best of 3 each: the differences below see the same load
+        for name, case in cases:
+            c0 = time.process_time()
+            sim = make_simulator(case, params)  # the run's set-up counts, as in a dataset worker
             run_scenario(case, params, _NullSink(), sim=sim)
-            return sim
-
-        cost[name] = _best(one) / dur * 1e3
-        if case is process:
-            driven = one()
-            rank = driven._ranks[1]
+            cost[name] = min(cost[name], (time.process_time() - c0) / dur * 1e3)
+            if case is process:
+                driven = sim
+    rank = driven._ranks[1]
     keep = _KeepSink()
     sim = make_simulator(sc, params)
     run_scenario(sc, params, keep, sim=sim)
