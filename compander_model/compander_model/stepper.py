@@ -211,7 +211,7 @@ class Discretization:
         """Per input block of ``widths`` columns: (Toeplitz, Drive, modal drive) rows of its inputs, for the chunked
         layout of a time-major block (chunk j, row i * n_g + q); the Toeplitz table in the inputs' precision, the
         others float64 (the state recursion stays float64: float32 modal increments would save 1.1 ms CPU per simulated
-        s but cost 1.5e-6 of the forced response's peak-to-peak, against 6e-8 now). Cached per (widths, dtype)."""
+        s but cost 1.5e-6 of the forced response's peak-to-peak, against 1.3e-7 now). Cached per (widths, dtype)."""
         key = (widths, np.dtype(dtype).char)
         if key not in self._splits:
             m, out, lo = self.chunk, [], 0
