@@ -160,3 +160,21 @@ def test_process_noise_path_modal_and_float32_against_the_plain_loop():
     assert np.all(np.max(np.abs(y32 - y64), axis=1) <= 1e-6 * forced + 1e-11 * level)  # measured 6e-8
     assert np.max(np.abs(x32 - x64)) <= 1e-11 * np.max(np.abs(x64))  # the state recursion is float64 either way
     assert np.max(np.abs(x64 - x_loop)) <= 1e-11 * np.max(np.abs(x_loop))
+
+
+@pytest.mark.parametrize("n", [16, 17, 333])
+def test_time_major_input_blocks_equal_the_array_form(plant, n):
+    """The process-noise draws go in as drawn, one time-major block per stream: the same samples and end state as the
+    (n_u, n) array (up to the order of the sums), with a partial last chunk too; wrong block shapes are refused."""
+    a, c, b, x0 = plant
+    disc = Discretization(a, c, H, gamma=zoh_gamma(a, b, H))
+    u = np.random.default_rng(n).standard_normal((2, n), dtype=np.float32)
+    y, x = disc.run(x0, n, u)
+    y_blocks, x_blocks = disc.run(x0, n, [u[:1].T.copy(), u[1:].T.copy()])
+    scale = np.max(np.abs(y), axis=1, keepdims=True) + 1e-30
+    assert np.max(np.abs(y_blocks - y) / scale) < 1e-12
+    assert np.max(np.abs(x_blocks - x)) <= 1e-12 * np.max(np.abs(x))
+    with pytest.raises(ValueError, match="blocks"):
+        disc.run(x0, n, [u.T.copy(), u[:1].T.copy()])  # widths add up to 3, not 2
+    with pytest.raises(ValueError, match="blocks"):
+        disc.run(x0, n, [u[:, : n - 1].T.copy()])
