@@ -34,7 +34,7 @@ import scipy.optimize
 from .dofs import I_Q, N_DOF, ROTATION_SENSE, lateral
 from .errors import FaultError
 from .memo import remember
-from .model import OperatingPoint
+from .model import OperatingPoint, balanced
 from .params import BEARINGS
 from .rotor import station_matrix
 
@@ -91,8 +91,9 @@ def linear_static_no_reactions(params, cond, speed_rad_s: float, coast: frozense
     """{bearing: (u (2,) m, W (2,) N)} of the static balance without bearing reactions; W = K_b u is the load.
 
     ``coast``: the pinions whose mesh is in contact on the coast flank (contact.py); the mesh force's direction, and
-    so the bearing loads, depend on the flank.
+    so the bearing loads, depend on the flank. Remembered per balanced condition (memo.py; no imbalance enters).
     """
+    cond = balanced(cond)
     return remember(
         params, "static_no_reactions", cond, (speed_rad_s, coast), lambda: _static(params, cond, speed_rad_s, coast)
     )
@@ -134,7 +135,15 @@ def linearised_reaction(params, cond, speed_rad_s: float, coast: frozenset = fro
 
     R(w) is exactly quadratic in the speed (wheel loads ~ w^2, drag ~ w), so the one-sided three-point derivative is
     exact; with the slope the reactions follow the actual speed between re-linearisations, as the aero torque does.
+    Shared and read-only (remembered per balanced condition, memo.py).
     """
+    cond = balanced(cond)
+    return remember(
+        params, "linearised_reaction", cond, (speed_rad_s, coast), lambda: _linearised(params, cond, speed_rad_s, coast)
+    )
+
+
+def _linearised(params, cond, speed_rad_s: float, coast: frozenset):
     d = max(0.05 * speed_rad_s, 1.0)
     r0, r1, r2 = (reaction_force(params, static_loads(params, cond, speed_rad_s + k * d, coast)) for k in range(3))
     slope = (-3.0 * r0 + 4.0 * r1 - r2) / (2.0 * d)
@@ -142,13 +151,19 @@ def linearised_reaction(params, cond, speed_rad_s: float, coast: frozenset = fro
 
 
 def positions(params, cond, speed_rad_s: float, coast: frozenset = frozenset()) -> dict:
-    """{bearing: equilibrium journal centre (x, y) m} at bull-gear speed ``speed_rad_s`` under ``cond``."""
-    out = {}
-    for b, w in static_loads(params, cond, speed_rad_s, coast).items():
-        shaft, _ = bearing_station(params, b)
-        spin = ROTATION_SENSE[shaft] * params.ratio(shaft) * speed_rad_s
-        out[b] = journal_position(params, b, w, spin, cond.bearing_factors[b][0])
-    return out
+    """{bearing: equilibrium journal centre (x, y) m} at bull-gear speed ``speed_rad_s`` under ``cond`` (the arrays
+    shared and read-only: remembered per balanced condition, memo.py)."""
+    cond = balanced(cond)
+
+    def make() -> dict:
+        out = {}
+        for b, w in static_loads(params, cond, speed_rad_s, coast).items():
+            shaft, _ = bearing_station(params, b)
+            spin = ROTATION_SENSE[shaft] * params.ratio(shaft) * speed_rad_s
+            out[b] = journal_position(params, b, w, spin, cond.bearing_factors[b][0])
+        return out
+
+    return dict(remember(params, "positions", cond, (speed_rad_s, coast), make))
 
 
 def probe_offset(params, cond, speed_rad_s: float, coast: frozenset = frozenset()) -> np.ndarray:

@@ -19,7 +19,8 @@ import math
 import numpy as np
 
 from .dofs import I_ONE, I_PI, I_Q, I_V, INDEX, N_DOF
-from .model import OperatingPoint, mesh_element, rigid_rotation
+from .memo import remember
+from .model import OperatingPoint, balanced, mesh_element, rigid_rotation
 from .params import SHAFTS
 
 SWITCH_M = 2.0e-6  # hysteresis of the flank switch (m of transmission error): above the imbalance vibration
@@ -36,7 +37,13 @@ def quasi_static_q(params, cond, op) -> np.ndarray:
     speed); with the torque saturated it is in f and alpha follows. The mesh compressions h . q do not depend on the
     frame (the mesh loads follow from the torsional balance alone); the transmission errors do, and the flank
     decision compares them with the stepped state's (next_coast), so both must be in the same frame.
+    Shared and read-only (it does not see the imbalances: remembered per balanced condition, memo.py).
     """
+    cond = balanced(cond)
+    return remember(params, "quasi_static_q", cond, (op,), lambda: _quasi_static_q(params, cond, op))
+
+
+def _quasi_static_q(params, cond, op) -> np.ndarray:
     from .statespace import system_matrix
 
     a = system_matrix(params, cond, op)
@@ -86,9 +93,13 @@ def transmission_errors(params, cond, q: np.ndarray) -> dict:
 
 def steady_coast(params, cond, setpoint_rad_s: float) -> frozenset:
     """The coast-flank set of the steady state at the setpoint: meshes whose static drive-flank load is negative."""
-    op = OperatingPoint(setpoint_rad_s, setpoint_rad_s, 0)
-    q = quasi_static_q(params, cond, op)
-    return frozenset(p for p, te in transmission_errors(params, cond, q).items() if te < 0.0)
+    cond = balanced(cond)
+
+    def make() -> frozenset:
+        q = quasi_static_q(params, cond, OperatingPoint(setpoint_rad_s, setpoint_rad_s, 0))
+        return frozenset(p for p, te in transmission_errors(params, cond, q).items() if te < 0.0)
+
+    return remember(params, "steady_coast", cond, (setpoint_rad_s,), make)
 
 
 def next_coast(params, cond, op, q: np.ndarray) -> frozenset:

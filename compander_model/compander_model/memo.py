@@ -6,6 +6,11 @@ dataset share one parameter set. :func:`remember` computes each (function, fault
 :class:`~compander_model.params.Parameters` object; the entries die with it. The condition's key is its ``repr``
 (every field, floats round-trip exactly), so a condition changed after use gets a new entry. Values are returned
 shared and read-only (a caller that wrote into one would raise instead of corrupting the others).
+
+A function that does not depend on some fields of the condition passes the condition without them (e.g.
+:func:`compander_model.model.balanced`: without its imbalances) both to its computation and as the key, so the key is
+complete by construction: the runs of a dataset, whose residual imbalances differ by seed, share those results.
+The large values (a run's discretisation and mesh excitation, ~1-3 MB each) have their own, shorter table.
 """
 
 from __future__ import annotations
@@ -15,27 +20,32 @@ import weakref
 
 import numpy as np
 
-MAX_ENTRIES = 64
-"""Per parameter set, least recently used first out (a long-running node visits many operating points; one run's
-set-up uses ~10-20 entries of ~30 kB)."""
+MAX_ENTRIES = 128
+"""Small values per parameter set, least recently used first out (a long-running node visits many operating points;
+one run's set-up uses ~20-30 entries of ~30 kB: ~4 MB at most)."""
+MAX_LARGE = 8
+"""Large values (``large=True``: discretisations, mesh excitations, ~1-3 MB each) per parameter set: ~25 MB at most."""
 
-_tables: dict[int, dict] = {}
+_tables: dict[tuple[int, bool], dict] = {}
 _lock = threading.Lock()
 
 
-def _freeze(value):
+def _freeze(value, skip, seen: set):
+    """Make every array reachable from ``value`` read-only (not descending into ``skip``, the parameter set)."""
+    if value is skip or id(value) in seen:
+        return
+    seen.add(id(value))
     if isinstance(value, np.ndarray):
         value.setflags(write=False)
-    elif hasattr(value, "__dict__"):  # e.g. an Assembly: its matrices
-        _freeze(vars(value))
+    elif hasattr(value, "__dict__"):  # e.g. an Assembly: its matrices; a Discretization: its tables
+        _freeze(vars(value), skip, seen)
     elif isinstance(value, dict | tuple | list):
         for v in value.values() if isinstance(value, dict) else value:
-            _freeze(v)
-    return value
+            _freeze(v, skip, seen)
 
 
-def _table(params) -> dict:
-    key = id(params)
+def _table(params, large: bool) -> dict:
+    key = (id(params), large)
     table = _tables.get(key)
     if table is None:
         table = _tables[key] = {}
@@ -43,19 +53,27 @@ def _table(params) -> dict:
     return table
 
 
-def remember(params, name: str, cond, args: tuple, make):
-    """make() for (name, cond, args) under ``params``, computed once (``args`` hashable)."""
+def remember(params, name: str, cond, args: tuple, make, large: bool = False):
+    """make() for (name, cond, args) under ``params``, computed once (``args`` hashable; ``large``: kept in the
+    table of MAX_LARGE entries)."""
     key = (name, repr(cond), args)
     with _lock:
-        table = _table(params)
+        table = _table(params, large)
         value = table.pop(key, None)
         if value is not None:
             table[key] = value
             return value
-    value = _freeze(make())  # outside the lock: another thread may compute the same value meanwhile (same bits)
+    value = make()  # outside the lock: another thread may compute the same value meanwhile (same bits)
+    _freeze(value, params, set())
     with _lock:
-        table = _table(params)
+        table = _table(params, large)
         table[key] = value
-        while len(table) > MAX_ENTRIES:
+        while len(table) > (MAX_LARGE if large else MAX_ENTRIES):
             del table[next(iter(table))]
     return value
+
+
+def sizes(params) -> tuple[int, int]:
+    """(small, large) entries held for ``params`` (for tests and diagnostics)."""
+    with _lock:
+        return len(_tables.get((id(params), False), ())), len(_tables.get((id(params), True), ()))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -59,9 +60,20 @@ def rigid_rotation(params: Parameters) -> np.ndarray:
     return v
 
 
+def balanced(cond: Condition) -> Condition:
+    """``cond`` without its imbalances (residual and faults): everything but the imbalance exosystem's force columns
+    of the system matrix (:func:`imbalance_columns`, the only use of ``cond.imbalances`` in the linear model) is a
+    function of this. Set-up functions compute from it and are remembered under it (memo.py), so runs that differ
+    only in their imbalances (a dataset's residual imbalance phases differ by seed) share them."""
+    if not any(cond.imbalances.values()):
+        return cond
+    return dataclasses.replace(cond, imbalances={s: [] for s in cond.imbalances})
+
+
 def build_assembly(params: Parameters, cond: Condition, op: OperatingPoint) -> Assembly:
     """Assemble M, C, K and G(Omega) for the fault condition ``cond`` at operating point ``op`` (shared, read-only:
-    computed once per parameter set, condition and operating point, memo.py)."""
+    computed once per parameter set, balanced condition and operating point, memo.py)."""
+    cond = balanced(cond)
     return remember(params, "build_assembly", cond, (op,), lambda: _assemble(params, cond, op))
 
 

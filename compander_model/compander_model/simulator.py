@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import casing, clearance, exosystem, process_noise
+from . import casing, clearance, exosystem, memo, process_noise
 from ._blas import single_thread
 from .contact import next_coast, steady_coast
 from .dofs import I_EXO, I_ONE, I_OSC, I_PI, I_Q, INDEX, N_DOF, ROTATION_SENSE
@@ -27,7 +27,7 @@ from .faults import (
 )
 from .gear_mesh import mesh_stiffness_N_m
 from .mesh_excitation import MeshExcitation, bull_turns, check_parameters
-from .model import OperatingPoint, build_assembly, rigid_rotation
+from .model import OperatingPoint, balanced, build_assembly, rigid_rotation
 from .motor import SpeedController
 from .operating import resting_state, static_state, steady_state
 from .params import INERTIAS, SHAFTS, load_parameters
@@ -44,7 +44,7 @@ V_MOTOR = N_DOF + INDEX["motor.theta"]  # state index of the motor speed
 V_BULL = N_DOF + INDEX["bull_gear.theta"]  # state index of the bull-gear speed
 Q_SHAFT = {s: INDEX[f"{s}.theta"] for s in SHAFTS}  # q index of each shaft's angle
 MAX_SEGMENT = 4096  # samples per stepper call: keeps the output intermediate in cache
-CACHED = 4  # system matrices / discretisations kept (least recently used dropped): ~2 MB each, bounded memory
+CACHED = 4  # system matrices kept per simulator (least recently used dropped); discretisations: memo.MAX_LARGE
 # Stability: the rigid angle mode (lambda = 0 exactly, free shaft angle) is deflated with its known eigenvector; any
 # other plant eigenvalue with Re > STABILITY_TOL_PER_S (e-folding faster than 1e6 s = 11.6 days) is growth.
 STABILITY_TOL_PER_S = 1.0e-6
@@ -118,8 +118,8 @@ class Simulator:
         self._chunk = int(chunk)
         self._controller = SpeedController.from_params(self.params)
         self._tol = 0.0025 * self.params.rated_speed_rad_s()
-        self._c = np.vstack(output_matrix(self.params))
-        self._complement = _rigid_mode_complement(self.params)
+        self._c = memo.remember(self.params, "output_matrix", None, (), lambda: np.vstack(output_matrix(self.params)))
+        self._complement = memo.remember(self.params, "rigid_complement", None, (), self._rigid_mode_complement)
         self._records, self._timeline, self._next_id = {}, [], 1
         self._residual = residual_imbalances(self.params, residual_imbalance, self.seed)
         self._cond = self._condition([])
@@ -133,7 +133,7 @@ class Simulator:
         for spec in faults:
             self.inject(spec)
         self._offset = np.zeros(N_DOF)
-        self._cache, self._meshes, self._disc, self._transient = {}, {}, None, True
+        self._disc, self._transient = None, True
         self._excitation, self._turns = None, 0.0  # mesh excitation and its bull-gear phase (turns)
         self._xc = np.zeros(casing.N_CASING)  # casing states (a sensor model, stepped with the model)
         if start == "steady" and self._setpoint > 0.0:
@@ -218,24 +218,43 @@ class Simulator:
             cond.imbalances[shaft].extend(items)
         return cond
 
+    def _rigid_mode_complement(self) -> np.ndarray:
+        """Orthonormal basis (plant x plant-1) of the complement of the rigid angle mode (q = rigid rotation, q' = 0)
+        (per parameter set)."""
+        r = np.zeros(I_PI + 1)
+        r[:N_DOF] = rigid_rotation(self.params)
+        q, _ = np.linalg.qr(np.column_stack([r, np.eye(I_PI + 1)]))
+        return q[:, 1 : I_PI + 1]
+
     def _check_stable(self, cond, omega: float) -> None:
-        """UnstableModelError unless the condition is stable at ``omega`` and the motor can hold that speed."""
+        """UnstableModelError unless the condition is stable at ``omega`` and the motor can hold that speed.
+
+        Neither depends on the imbalances (the plant block of A and the static balance): remembered per balanced
+        condition and speed (memo.py)."""
+        cond = balanced(cond)
+        refusal = memo.remember(self.params, "stability", cond, (omega,), lambda: self._refusal(cond, omega))
+        if refusal:
+            raise UnstableModelError(refusal)
+
+    def _refusal(self, cond, omega: float) -> str:
+        """Why the (balanced) condition cannot run at ``omega``; "" if it can."""
         a = system_matrix(self.params, cond, OperatingPoint(omega, omega, 0, steady_coast(self.params, cond, omega)))
         q2 = self._complement
         lam = np.linalg.eigvals(q2.T @ a[: I_PI + 1, : I_PI + 1] @ q2)  # the rigid angle mode deflated exactly
         worst = lam[np.argmax(lam.real)]
         if not np.all(np.isfinite(lam)) or worst.real > STABILITY_TOL_PER_S:
-            raise UnstableModelError(
+            return (
                 f"the model is unstable at {omega / (2 * math.pi):.4g} Hz: eigenvalue {worst.real:.4g}"
                 f"{worst.imag:+.4g}j (rad/s), i.e. {abs(worst.imag) / (2 * math.pi):.4g} Hz growing at "
                 f"{worst.real:.3g} 1/s"
             )
         torque = self._controller.ki_N_m_rad * static_state(a, omega, self.params)[I_PI]
         if not torque >= -self._controller.max_torque_N_m:  # (above +max the machine settles at a lower speed)
-            raise UnstableModelError(
+            return (
                 f"at {omega / (2 * math.pi):.4g} Hz these faults need a braking motor torque of {torque:.4g} N m; "
                 f"the motor brakes with at most {self._controller.max_torque_N_m:g} N m, so the machine would run away"
             )
+        return ""
 
     # ----------------------------------------------------------------- faults
     def inject(self, spec: FaultSpec) -> FaultRecord:
@@ -322,9 +341,11 @@ class Simulator:
         """
         return self._output(self._op)
 
-    def _output(self, op: OperatingPoint) -> np.ndarray:
+    def _output(self, op: OperatingPoint, cond=None) -> np.ndarray:
+        """C at ``op`` under ``cond`` (None: the current condition)."""
+        cond = self._cond if cond is None else cond
         c = self._c.copy()
-        c[: len(PROBE_CHANNELS), I_ONE] += clearance.probe_offset(self.params, self._cond, op.speed_rad_s, op.coast)
+        c[: len(PROBE_CHANNELS), I_ONE] += clearance.probe_offset(self.params, cond, op.speed_rad_s, op.coast)
         return c
 
     def dynamics(self, t: float, x: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
@@ -424,20 +445,33 @@ class Simulator:
             view._mesh_excitation()
 
     def _discretization(self) -> tuple[Discretization, tuple[int, int]]:
-        """The stepped system's discretisation and the (model, total) rank split of its process-noise factor."""
-        return _cached(self._cache, (self._op, self._cond_key()), self._make_discretization)
+        """The stepped system's discretisation and the (model, total) rank split of its process-noise factor.
 
-    def _make_discretization(self) -> tuple[Discretization, tuple[int, int]]:
-        a, c = self._extended()
-        h, gamma, ranks = 1.0 / self.fs_hz, None, (0, 0)
+        Shared by every simulator of the parameter set (memo.py, large table; read-only but for the discretisation's
+        own lazily filled power and split tables, whose entries are pure): keyed by all it depends on, the operating
+        point, the whole condition, fs, chunk and the process-excitation scale (None without process noise)."""
+        scale = None if self._process is None else self._process_scale
+        key = (self._op, self.fs_hz, self._chunk, scale)
+        disc, ranks, dropped = memo.remember(
+            self.params, "discretization", self._cond, key, self._make_discretization, large=True
+        )
         if self._process is not None:
-            gamma, ranks, self.process_dropped_fraction = self._process_gamma(a, h)
-        return Discretization(a, c, h, self._chunk, gamma=gamma), ranks
+            self.process_dropped_fraction = dropped
+        return disc, ranks
 
-    def _extended(self) -> tuple[np.ndarray, np.ndarray]:
-        """(A, C) with the casing states and accelerometer rows appended (the stepped system)."""
-        a, c_acc = casing.extend(self.params, self._cond, self._system())
-        c_model = self._output(self._op)
+    def _make_discretization(self) -> tuple[Discretization, tuple[int, int], float]:
+        a, c = self._extended(self._cond)
+        h, gamma, ranks, dropped = 1.0 / self.fs_hz, None, (0, 0), 0.0
+        if self._process is not None:
+            gamma, ranks, dropped = self._process_gamma(a, h)
+        return Discretization(a, c, h, self._chunk, gamma=gamma), ranks, dropped
+
+    def _extended(self, cond) -> tuple[np.ndarray, np.ndarray]:
+        """(A, C) under ``cond`` at the current operating point with the casing states and accelerometer rows
+        appended (the stepped system)."""
+        a = self._system() if cond is self._cond else system_matrix(self.params, cond, self._op)
+        a, c_acc = casing.extend(self.params, cond, a)
+        c_model = self._output(self._op, cond)
         c = np.zeros((c_model.shape[0], a.shape[0]))
         c[:, : c_model.shape[1]] = c_model
         return a, np.vstack([c, c_acc])
@@ -449,19 +483,29 @@ class Simulator:
         self._x, self._xc = x[: self._c.shape[1]].copy(), x[self._c.shape[1] :].copy()
 
     def _mesh_excitation(self) -> MeshExcitation:
-        def make() -> MeshExcitation:
-            a, c = self._extended()
-            return MeshExcitation(self.params, self._cond, self._op, a, c, DYNAMIC_STATES, OUTPUT_GROUPS, self.fs_hz)
+        """The mesh excitation at the current operating point: it sees only the dynamic states (no imbalance
+        column), so it is built from the balanced condition and shared by every simulator of the parameter set
+        (memo.py, large table; read-only), keyed by that condition, the operating point and fs."""
+        cond = balanced(self._cond)
 
-        return _cached(self._meshes, (self._op, self._cond_key()), make)
+        def make() -> MeshExcitation:
+            a, c = self._extended(cond)
+            return MeshExcitation(self.params, cond, self._op, a, c, DYNAMIC_STATES, OUTPUT_GROUPS, self.fs_hz)
+
+        return memo.remember(self.params, "mesh_excitation", cond, (self._op, self.fs_hz), make, large=True)
 
     def _start_steady(self) -> None:
         """State = the steady state at the setpoint on its flank, casing at rest on its static load, on the periodic
-        mesh orbit of the current bull-gear phase."""
+        mesh orbit of the current bull-gear phase (the first two remembered per condition and setpoint, memo.py)."""
         sp = self._setpoint
-        self._x = steady_state(self.params, self._cond, sp)
+
+        def make() -> tuple[np.ndarray, np.ndarray]:
+            x = steady_state(self.params, self._cond, sp)
+            return x, casing.steady_casing_state(self.params, self._cond, sp, x)
+
+        x, xc = memo.remember(self.params, "steady_start", self._cond, (sp,), make)
         self._op = OperatingPoint(sp, sp, 0, steady_coast(self.params, self._cond, sp))
-        self._xc = casing.steady_casing_state(self.params, self._cond, sp, self._x)
+        self._x, self._xc = x.copy(), xc.copy()
         self._set_full(self._full() + self._mesh_excitation().state(self._turns))
 
     def _stepping_state(self) -> dict:
@@ -591,14 +635,6 @@ def _cached(cache: dict, key, make):
         while len(cache) > CACHED:
             del cache[next(iter(cache))]
     return value
-
-
-def _rigid_mode_complement(params) -> np.ndarray:
-    """Orthonormal basis (plant x plant-1) of the complement of the rigid angle mode (q = rigid rotation, q' = 0)."""
-    r = np.zeros(I_PI + 1)
-    r[:N_DOF] = rigid_rotation(params)
-    q, _ = np.linalg.qr(np.column_stack([r, np.eye(I_PI + 1)]))
-    return q[:, 1 : I_PI + 1]
 
 
 def reference_dynamics(sim: Simulator):

@@ -8,7 +8,7 @@ import threading
 import numpy as np
 import pytest
 
-from compander_model import FaultSpec, Simulator
+from compander_model import FaultSpec, Simulator, memo
 from compander_model import simulator as simulator_module
 
 FS = 25600.0
@@ -31,7 +31,10 @@ def spec(amount: float) -> FaultSpec:
 
 @pytest.mark.parametrize("change", ["inject", "clear", "setpoint"])
 def test_prepared_change_steps_without_a_rebuild_and_exactly_as_unprepared(change, monkeypatch):
+    # two parameter sets (each Simulator loads its own): the set-up memo (memo.py) is per parameter set, so what
+    # plain builds is not in prepared's
     prepared, plain = Simulator(fs_hz=FS, seed=2), Simulator(fs_hz=FS, seed=2)
+    assert prepared.params is not plain.params
     for sim in (prepared, plain):
         sim.inject(spec(1.3e-5))
         sim.advance(N)
@@ -77,4 +80,5 @@ def test_prepare_beside_advance_in_another_thread():
         block = sim.advance(N)
         assert np.isfinite(block.probes).all()
     worker.join()
-    assert not errors and len(sim._cache) <= simulator_module.CACHED and len(sim._meshes) <= simulator_module.CACHED
+    small, large = memo.sizes(sim.params)
+    assert not errors and small <= memo.MAX_ENTRIES and 0 < large <= memo.MAX_LARGE
