@@ -463,7 +463,7 @@ class Simulator:
         a, c = self._extended(self._cond)
         h, gamma, ranks, dropped = 1.0 / self.fs_hz, None, (0, 0), 0.0
         if self._process is not None:
-            gamma, ranks, dropped = self._process_gamma(a, h)
+            gamma, ranks, dropped = self._process_gamma(h)
         return Discretization(a, c, h, self._chunk, gamma=gamma), ranks, dropped
 
     def _extended(self, cond) -> tuple[np.ndarray, np.ndarray]:
@@ -533,21 +533,29 @@ class Simulator:
             f"{'steady state' if self._setpoint > 0.0 else 'rest state'}; sample {first} comes next"
         )
 
-    def _process_gamma(self, a: np.ndarray, h: float) -> tuple[np.ndarray, tuple[int, int], float]:
+    def _process_gamma(self, h: float) -> tuple[np.ndarray, tuple[int, int], float]:
         """(L, (model rank, total rank), dropped): the exact (Van Loan) discrete process-noise factor at the current
         operating point.
 
-        ``a`` is the stepped (extended) system: the inputs act on the model's q'' rows only (zero rows for the casing
-        states), but the Van Loan integral runs over the full A, so the noise that enters during a step reaches the
-        casing states within that step through the bearing forces, exactly.
+        The Van Loan integral runs over the stepped (extended) system: the inputs act on the model's q'' rows only
+        (zero rows for the casing states), but the noise that enters during a step reaches the casing states within
+        that step through the bearing forces, exactly. No imbalance enters (the exosystem states are neither driven
+        nor feed back), so the factor is computed from the balanced condition and shared (memo.py) by the runs that
+        differ only in their imbalances; bit for bit the factor of the whole condition (tests/model/test_setup_memo.py).
         """
-        mass = build_assembly(self.params, self._cond, self._op).M
-        g = np.zeros((a.shape[0], len(process_noise.INPUT_NAMES)))
-        g[: self._c.shape[1]] = process_noise.input_matrix(self.params, mass)
-        w = process_noise.intensity(self.params, self._process_scale)
-        _, qd = van_loan(a, g, w, h)
-        gamma, model_rank, dropped = casing_noise_factor(qd, self._c.shape[1], self.params["process.rank_rtol"])
-        return gamma, (model_rank, gamma.shape[1]), dropped
+        cond = balanced(self._cond)
+
+        def make() -> tuple[np.ndarray, tuple[int, int], float]:
+            a, _ = self._extended(cond)
+            mass = build_assembly(self.params, cond, self._op).M
+            g = np.zeros((a.shape[0], len(process_noise.INPUT_NAMES)))
+            g[: self._c.shape[1]] = process_noise.input_matrix(self.params, mass)
+            w = process_noise.intensity(self.params, self._process_scale)
+            _, qd = van_loan(a, g, w, h)
+            gamma, model_rank, dropped = casing_noise_factor(qd, self._c.shape[1], self.params["process.rank_rtol"])
+            return gamma, (model_rank, gamma.shape[1]), dropped
+
+        return memo.remember(self.params, "process_gamma", cond, (self._op, h, self._process_scale), make)
 
     def _sync_exosystem(self) -> None:
         k = Q_SHAFT["bull_gear"]
