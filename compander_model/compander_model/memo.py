@@ -67,6 +67,7 @@ def remember(params, name: str, cond, args: tuple, make, large: bool = False):
     _freeze(value, params, set())
     with _lock:
         table = _table(params, large)
+        value = table.pop(key, value)  # the first one stored wins: every user then shares one object
         table[key] = value
         while len(table) > (MAX_LARGE if large else MAX_ENTRIES):
             del table[next(iter(table))]
