@@ -10,7 +10,7 @@ shared and read-only (a caller that wrote into one would raise instead of corrup
 A function that does not depend on some fields of the condition passes the condition without them (e.g.
 :func:`compander_model.model.balanced`: without its imbalances) both to its computation and as the key, so the key is
 complete by construction: the runs of a dataset, whose residual imbalances differ by seed, share those results.
-The large values (a run's discretisation and mesh excitation, ~1-3 MB each) have their own, shorter table.
+The large values (a run's discretisation and mesh excitation, 2-3.5 MB each) have their own, shorter table.
 """
 
 from __future__ import annotations
@@ -22,9 +22,10 @@ import numpy as np
 
 MAX_ENTRIES = 128
 """Small values per parameter set, least recently used first out (a long-running node visits many operating points;
-one run's set-up uses ~20-30 entries of ~30 kB: ~4 MB at most)."""
+one run's set-up uses ~20-30 entries of ~10 kB: ~1.5 MB at most)."""
 MAX_LARGE = 8
-"""Large values (``large=True``: discretisations, mesh excitations, ~1-3 MB each) per parameter set: ~25 MB at most."""
+"""Large values (``large=True``: discretisations, mesh excitations; measured 3.5 MB and 2.1 MB with process noise and
+a tooth crack) per parameter set: ~30 MB at most, as the simulator's former own caches (4 of each)."""
 
 _tables: dict[tuple[int, bool], dict] = {}
 _lock = threading.Lock()
