@@ -3,9 +3,11 @@
 A run's set-up asks for the same static balance or assembly many times (the bearing reactions' speed derivative,
 the probes' static offset, the clearance check, the stability check, the steady state...), and the runs of a
 dataset share one parameter set. :func:`remember` computes each (function, fault condition, arguments) once per
-:class:`~compander_model.params.Parameters` object; the entries die with it. The condition's key is its ``repr``
-(every field, floats round-trip exactly), so a condition changed after use gets a new entry. Values are returned
-shared and read-only (a caller that wrote into one would raise instead of corrupting the others).
+:class:`~compander_model.params.Parameters` object; the entries die with it (they are held by the object itself, so
+a value that refers back to it, e.g. a mesh excitation, makes a cycle the garbage collector frees, not a leak). The
+condition's key is its ``repr`` (every field, floats round-trip exactly), so a condition changed after use gets a
+new entry. Values are returned shared and read-only (a caller that wrote into one would raise instead of corrupting
+the others).
 
 A function that does not depend on some fields of the condition passes the condition without them (e.g.
 :func:`compander_model.model.balanced`: without its imbalances) both to its computation and as the key, so the key is
@@ -16,7 +18,6 @@ The large values (a run's discretisation and mesh excitation, 2-3.5 MB each) hav
 from __future__ import annotations
 
 import threading
-import weakref
 
 import numpy as np
 
@@ -27,7 +28,7 @@ MAX_LARGE = 8
 """Large values (``large=True``: discretisations, mesh excitations; measured 3.5 MB and 2.1 MB with process noise and
 a tooth crack) per parameter set: ~30 MB at most, as the simulator's former own caches (4 of each)."""
 
-_tables: dict[tuple[int, bool], dict] = {}
+_ATTRIBUTE = "_memo_tables"  # on the parameter set: {False: small values, True: large values}
 _lock = threading.Lock()
 
 
@@ -46,12 +47,11 @@ def _freeze(value, skip, seen: set):
 
 
 def _table(params, large: bool) -> dict:
-    key = (id(params), large)
-    table = _tables.get(key)
-    if table is None:
-        table = _tables[key] = {}
-        weakref.finalize(params, _tables.pop, key, None)
-    return table
+    tables = vars(params).get(_ATTRIBUTE)
+    if tables is None:
+        tables = {False: {}, True: {}}
+        object.__setattr__(params, _ATTRIBUTE, tables)  # Parameters is frozen; this is not one of its fields
+    return tables[large]
 
 
 def remember(params, name: str, cond, args: tuple, make, large: bool = False):
@@ -78,4 +78,5 @@ def remember(params, name: str, cond, args: tuple, make, large: bool = False):
 def sizes(params) -> tuple[int, int]:
     """(small, large) entries held for ``params`` (for tests and diagnostics)."""
     with _lock:
-        return len(_tables.get((id(params), False), ())), len(_tables.get((id(params), True), ()))
+        tables = vars(params).get(_ATTRIBUTE, {False: {}, True: {}})
+        return len(tables[False]), len(tables[True])

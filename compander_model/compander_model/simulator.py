@@ -119,7 +119,9 @@ class Simulator:
         self._controller = SpeedController.from_params(self.params)
         self._tol = 0.0025 * self.params.rated_speed_rad_s()
         self._c = memo.remember(self.params, "output_matrix", None, (), lambda: np.vstack(output_matrix(self.params)))
-        self._complement = memo.remember(self.params, "rigid_complement", None, (), self._rigid_mode_complement)
+        self._complement = memo.remember(
+            self.params, "rigid_complement", None, (), lambda: _rigid_mode_complement(self.params)
+        )
         self._records, self._timeline, self._next_id = {}, [], 1
         self._residual = residual_imbalances(self.params, residual_imbalance, self.seed)
         self._cond = self._condition([])
@@ -217,14 +219,6 @@ class Simulator:
         for shaft, items in self._residual.items():
             cond.imbalances[shaft].extend(items)
         return cond
-
-    def _rigid_mode_complement(self) -> np.ndarray:
-        """Orthonormal basis (plant x plant-1) of the complement of the rigid angle mode (q = rigid rotation, q' = 0)
-        (per parameter set)."""
-        r = np.zeros(I_PI + 1)
-        r[:N_DOF] = rigid_rotation(self.params)
-        q, _ = np.linalg.qr(np.column_stack([r, np.eye(I_PI + 1)]))
-        return q[:, 1 : I_PI + 1]
 
     def _check_stable(self, cond, omega: float) -> None:
         """UnstableModelError unless the condition is stable at ``omega`` and the motor can hold that speed.
@@ -643,6 +637,14 @@ def _cached(cache: dict, key, make):
         while len(cache) > CACHED:
             del cache[next(iter(cache))]
     return value
+
+
+def _rigid_mode_complement(params) -> np.ndarray:
+    """Orthonormal basis (plant x plant-1) of the complement of the rigid angle mode (q = rigid rotation, q' = 0)."""
+    r = np.zeros(I_PI + 1)
+    r[:N_DOF] = rigid_rotation(params)
+    q, _ = np.linalg.qr(np.column_stack([r, np.eye(I_PI + 1)]))
+    return q[:, 1 : I_PI + 1]
 
 
 def reference_dynamics(sim: Simulator):

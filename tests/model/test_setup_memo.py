@@ -9,9 +9,11 @@
 
 from __future__ import annotations
 
+import gc
 import subprocess
 import sys
 import threading
+import weakref
 
 import numpy as np
 from compander_model.clearance import _static
@@ -148,6 +150,20 @@ def test_tables_stay_bounded_over_many_operating_points():
         memo.remember(params, "test", None, (i,), lambda: np.zeros(3))
     small, large = memo.sizes(params)
     assert small == memo.MAX_ENTRIES and large == memo.MAX_LARGE
+
+
+def test_the_entries_die_with_their_parameter_set():
+    """A mesh excitation refers back to its parameter set: the entries must still not keep it alive."""
+    params = load_parameters()
+    sim = Simulator(params, fs_hz=FS, seed=1)
+    sim.advance(64)
+    assert memo.sizes(params)[1] >= 2 and any(
+        getattr(v, "_params", None) is params for v in vars(params)["_memo_tables"][True].values()
+    )
+    ref = weakref.ref(params)
+    del sim, params
+    gc.collect()
+    assert ref() is None
 
 
 def test_two_simulators_share_one_discretisation_across_threads():
