@@ -18,11 +18,13 @@ import weakref
 import numpy as np
 from compander_model.clearance import _static
 from compander_model.contact import _quasi_static_q
-from compander_model.model import balanced
+from compander_model.mesh_excitation import MeshExcitation
+from compander_model.model import balanced, build_assembly
 from compander_model.params import load_parameters
+from compander_model.simulator import DYNAMIC_STATES, OUTPUT_GROUPS, casing_noise_factor
 from compander_model.stepper import van_loan
 
-from compander_model import FaultSpec, Simulator, memo
+from compander_model import FaultSpec, Simulator, memo, process_noise
 
 FS = 25600.0
 RUN = r"""
@@ -109,11 +111,6 @@ def test_balanced_results_are_those_of_the_whole_condition_bit_for_bit():
     h = 1.0 / FS
     a, _ = sim._extended(cond)
     n_model = sim._c.shape[1]
-    from compander_model.model import build_assembly
-    from compander_model.simulator import casing_noise_factor
-
-    from compander_model import process_noise
-
     g = np.zeros((a.shape[0], len(process_noise.INPUT_NAMES)))
     g[:n_model] = process_noise.input_matrix(params, build_assembly(params, cond, op).M)
     _, qd = van_loan(a, g, process_noise.intensity(params, sim._process_scale), h)
@@ -121,8 +118,6 @@ def test_balanced_results_are_those_of_the_whole_condition_bit_for_bit():
     shared, ranks, _ = sim._process_gamma(h)
     assert np.array_equal(gamma, shared) and ranks == (model_rank, gamma.shape[1])
     # mesh excitation: built from the whole condition's system
-    from compander_model.simulator import DYNAMIC_STATES, OUTPUT_GROUPS, MeshExcitation
-
     a_whole, c_whole = sim._extended(cond)
     own = MeshExcitation(params, cond, op, a_whole, c_whole, DYNAMIC_STATES, OUTPUT_GROUPS, FS)
     mine = sim._mesh_excitation()
