@@ -80,6 +80,8 @@ class _Source:
     def __init__(self, ratio, m, x_amp, y_amp):
         self.ratio, self.m, self.x_amp, self.y_amp = ratio, m, x_amp, y_amp
         self.table = None
+        self._zero = int(m.size > 0 and m[0] == 0)  # harmonic 0 (the mean) comes first when present
+        self._ramp_key, self._ramp_values = None, None
         self.direct = np.hstack([y_amp.real, -y_amp.imag])  # y = direct @ [cos(m 2 pi u); sin(m 2 pi u)]
         if m.size > DIRECT_MAX:
             g = 1 << max(8, math.ceil(math.log2(128 * int(m.max()))))
@@ -94,16 +96,24 @@ class _Source:
     def state(self, turns: float) -> np.ndarray:
         return (self.x_amp @ np.exp(2j * math.pi * self.m * self.phase(turns))).real
 
+    def _ramp(self, n: int, dturns: float) -> np.ndarray:
+        """(ratio dturns) k, k = 0..n-1: the same for every block of n samples at one operating point (kept)."""
+        if self._ramp_key != (n, dturns):
+            self._ramp_values, self._ramp_key = (self.ratio * dturns) * np.arange(n), (n, dturns)
+        return self._ramp_values
+
     def add_outputs(self, y: np.ndarray, turns: float, dturns: float) -> None:
         n = y.shape[1]
-        u = (self.phase(turns) + (self.ratio * dturns) * np.arange(n)) % 1.0
+        u = self.phase(turns) + self._ramp(n, dturns)
+        u -= np.floor(u)  # = u % 1.0 bit for bit (floor and the difference are exact), 4x cheaper than np.remainder
         if self.table is None:
-            k = self.m.size
-            arg = np.multiply.outer(self.m, u)
-            arg *= 2.0 * math.pi
+            k, z = self.m.size, self._zero
             basis = np.empty((2 * k, n))
-            np.cos(arg, out=basis[:k])
-            np.sin(arg, out=basis[k:])
+            basis[:z], basis[k : k + z] = 1.0, 0.0  # harmonic 0: cos 0 = 1, sin 0 = 0 exactly, nothing to evaluate
+            arg = np.multiply.outer(self.m[z:], u)
+            arg *= 2.0 * math.pi
+            np.cos(arg, out=basis[z:k])
+            np.sin(arg, out=basis[k + z :])
             if y.flags.c_contiguous and y.dtype == np.float64:  # y^T += basis^T direct^T in place: no temporary
                 _dgemm(1.0, basis.T, self.direct.T, 1.0, y.T, overwrite_c=True)
             else:

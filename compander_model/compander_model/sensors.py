@@ -91,14 +91,16 @@ class KeyphasorDetector:
 
     def process(self, angles: np.ndarray, first_index: int):
         """angles: (n_shafts, n) own-sense angles (rad). Returns (KeyphasorEvents, pulse array (n_shafts, n))."""
-        rel = (angles - self.angle) * (1.0 / (2.0 * math.pi))
+        rel = angles - self.angle
+        rel *= 1.0 / (2.0 * math.pi)
         turns = np.floor(rel)
-        pulse = ((rel - turns) < self.width / (2.0 * math.pi)).astype(np.float64)
+        pulse = np.empty(rel.shape)
+        np.less(rel - turns, self.width / (2.0 * math.pi), out=pulse)  # 1.0 within the pulse, else 0.0
         n = rel.shape[1]
         if n == 0:
             return self._events(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0)), pulse
         # a crossing between samples k-1 and k: the whole turns grew (sample -1 is the previous block's last)
-        rows, cols = np.nonzero(turns[:, 1:] > turns[:, :-1])
+        rows, cols = np.divmod(np.flatnonzero(turns[:, 1:] > turns[:, :-1]), max(n - 1, 1))
         cols += 1
         prev_rel = rel[rows, cols - 1]
         if self._last is not None:

@@ -52,6 +52,8 @@ STABILITY_TOL_PER_S = 1.0e-6
 STEPPING_STATE = ("_x", "_xc", "_op", "_disc", "_ranks", "_transient", "_excitation", "_turns", "_offset")
 # measurement chain of each stepped output row: 12 probes, 8 speeds, 3 angles, 6 casing accelerometers
 OUTPUT_GROUPS = ("probe",) * 12 + ("speed",) * 8 + ("angle",) * 3 + ("accelerometer",) * len(casing.CHANNELS)
+ANGLE_Q = [Q_SHAFT[s] for s in SHAFTS]  # q index of each angle output row's shaft
+ANGLE_SENSE = np.array([float(ROTATION_SENSE[s]) for s in SHAFTS])  # own sense of each angle output row
 # states that respond to the mesh excitation: q, q', controller integral, casing states (appended after N_STATE)
 DYNAMIC_STATES = np.concatenate([np.arange(I_PI + 1), casing.CASING_STATES])
 
@@ -366,7 +368,7 @@ class Simulator:
             y = parts[0]
         else:
             y = np.concatenate(parts, axis=1) if parts else np.empty((len(OUTPUT_GROUPS), 0))
-        if not (np.isfinite(y).all() and np.isfinite(self._x).all() and np.isfinite(self._xc).all()):
+        if not (_all_finite(y) and np.isfinite(self._x).all() and np.isfinite(self._xc).all()):
             self._restore(saved)
             self.sample_index = first
             self._recover(first, n)
@@ -531,8 +533,7 @@ class Simulator:
     def _sensors(self, first: int, y: np.ndarray) -> Block:
         n = y.shape[1]
         probes, speeds, angles, accels = y[:12], y[12:20], y[20:23], y[23:]
-        for row, shaft in enumerate(SHAFTS):
-            angles[row] += ROTATION_SENSE[shaft] * self._offset[Q_SHAFT[shaft]]
+        angles += (self._offset[ANGLE_Q] * ANGLE_SENSE)[:, None]  # each shaft's own-sense angle offset
         c = self._noise_config
         if not c.is_silent:  # a group whose levels are all zero draws nothing: skipping its zeros changes no number
             if c.probe_white_m or c.probe_ar_m:
@@ -554,6 +555,12 @@ class Simulator:
             events,
             np.ascontiguousarray(accels),
         )
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """No NaN or inf in ``a``: its min and max (NaN propagates through both), two passes without the boolean
+    temporary of np.isfinite(a).all()."""
+    return a.size == 0 or (math.isfinite(a.min()) and math.isfinite(a.max()))
 
 
 def casing_noise_factor(qd: np.ndarray, n_model: int, rtol: float) -> tuple[np.ndarray, int, float]:

@@ -20,6 +20,8 @@ store. The chunk-to-chunk recursion of the forced part runs in modal coordinates
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import scipy.linalg
 
@@ -266,6 +268,11 @@ class _ModalChunks:
 
     def __init__(self, reach, lam_m, drive_modal, back):
         self.reach, self.drive_modal, self.back = reach, drive_modal, back
+        # R as runs of consecutive states: (columns of starts, columns of the back product), added slice by slice
+        # (a fancy-indexed += gathers and scatters the whole block; the sums are the same)
+        idx = np.arange(reach.start, reach.stop) if isinstance(reach, slice) else np.asarray(reach)
+        cuts = [0, *(np.flatnonzero(np.diff(idx) != 1) + 1).tolist(), idx.size]
+        self.runs = [(slice(int(idx[lo]), int(idx[lo]) + hi - lo), slice(lo, hi)) for lo, hi in pairwise(cuts)]
         g = self.GROUP
         expo = np.arange(g + 1)[None, :] - 1 - np.arange(g)[:, None]  # k - 1 - i
         # within[q, i, k] = lam_m^(k-1-i) for i < k: the start of chunk k of a group from the increments before it
@@ -312,14 +319,19 @@ class _ModalChunks:
         inc = acc.view(complex)
         # f[q, n, k]: chunk k of group n from the group's own increments (zero group start), k = 0..GROUP
         f = np.matmul(inc.reshape(groups, gsize, -1).transpose(2, 0, 1), self.within)
-        sigma = np.empty((groups, gsize, self.lam_group.size), complex)
-        start = np.zeros(self.lam_group.size, complex)
+        # the group starts by the short recursion, then every chunk of every group from its group's start at once
+        begin = np.empty((groups + 1, self.lam_group.size), complex)
+        begin[0] = 0.0
+        edge = f[:, :, gsize].T
         for n in range(groups):
-            sigma[n] = self.lam_powers * start + f[:, n, :gsize].T
-            start = self.lam_group * start + f[:, n, gsize]
-        flat_sigma = sigma.reshape(-1, start.size)  # sigma_0 .. sigma_(groups GROUP - 1), then sigma_end = start
-        starts[1 : min(chunks, flat_sigma.shape[0] - 1) + 1, self.reach] += (
-            flat_sigma[1 : chunks + 1].view(float) @ self.back
-        )
-        if chunks == flat_sigma.shape[0]:
-            starts[chunks, self.reach] += start.view(float) @ self.back
+            begin[n + 1] = self.lam_group * begin[n] + edge[n]
+        sigma = self.lam_powers * begin[:groups, None, :]  # (groups, GROUP, modes), C order
+        sigma += f[:, :, :gsize].transpose(1, 2, 0)
+        flat_sigma = sigma.reshape(-1, begin.shape[1])  # sigma_0 .. sigma_(groups GROUP - 1), then begin[groups]
+        last = min(chunks, flat_sigma.shape[0] - 1)
+        forced = flat_sigma[1 : chunks + 1].view(float) @ self.back
+        tail = begin[groups].view(float) @ self.back if chunks == flat_sigma.shape[0] else None
+        for cols, part in self.runs:
+            starts[1 : last + 1, cols] += forced[:, part]
+            if tail is not None:
+                starts[chunks, cols] += tail[part]
