@@ -81,7 +81,7 @@ class _Source:
         self.ratio, self.m, self.x_amp, self.y_amp = ratio, m, x_amp, y_amp
         self.table = None
         self._zero = int(m.size > 0 and m[0] == 0)  # harmonic 0 (the mean) comes first when present
-        self._ramp_key, self._ramp_values = None, None
+        self._ramp_kept = (-1, 0.0, None)  # (n, dturns, ramp) of the last block
         self.direct = np.hstack([y_amp.real, -y_amp.imag])  # y = direct @ [cos(m 2 pi u); sin(m 2 pi u)]
         if m.size > DIRECT_MAX:
             g = 1 << max(8, math.ceil(math.log2(128 * int(m.max()))))
@@ -98,9 +98,10 @@ class _Source:
 
     def _ramp(self, n: int, dturns: float) -> np.ndarray:
         """(ratio dturns) k, k = 0..n-1: the same for every block of n samples at one operating point (kept)."""
-        if self._ramp_key != (n, dturns):
-            self._ramp_values, self._ramp_key = (self.ratio * dturns) * np.arange(n), (n, dturns)
-        return self._ramp_values
+        kept = self._ramp_kept
+        if kept[0] != n or kept[1] != dturns:
+            kept = self._ramp_kept = (n, dturns, (self.ratio * dturns) * np.arange(n))  # one atomic replacement
+        return kept[2]
 
     def add_outputs(self, y: np.ndarray, turns: float, dturns: float) -> None:
         n = y.shape[1]
