@@ -251,9 +251,15 @@ def breakdown(sc, params, tmp: Path) -> None:
     rng = np.random.Generator(np.random.SFC64(1))
     draw_process = _best(lambda: rng.standard_normal((fs, rank), dtype=np.float32)) * 1e3
     noisy = sum(len(groups[g][0]) for g in ("probes", "speeds"))
-    draw_noise = _best(lambda: rng.standard_normal((noisy, fs), dtype=np.float32)) * 1e3
+    # the measurement noise block by block as a run draws it (one call of fs samples costs ~1.3x more here: its
+    # buffers leave the cache), into the generator's kept buffers, one (block, channels) draw per group
+    blocks = max(1, fs // sc.block_n)
+    per_s = 1e3 * fs / (blocks * sc.block_n)
+    bufs = [np.empty((sc.block_n, len(groups[g][0])), np.float32) for g in ("probes", "speeds")]
+    draw_noise = _best(lambda: [rng.standard_normal(dtype=np.float32, out=b) for _ in range(blocks) for b in bufs])
+    draw_noise *= per_s
     gen = NoiseGenerator(sc.noise, len(groups["probes"][0]), len(groups["speeds"][0]), seed=1)
-    measurement = _best(lambda: (gen.probe(fs), gen.speed(fs))) * 1e3
+    measurement = _best(lambda: [(gen.probe(sc.block_n), gen.speed(sc.block_n)) for _ in range(blocks)]) * per_s
     raw = sum(len(c) for c, _ in groups.values()) * fs * 4
     free_ms, toeplitz_ms = _products(driven._disc, fs, sc.block_n)
     raw_ms = _raw_write(keep.blocks, tmp) / dur * 1e3
@@ -264,7 +270,8 @@ def breakdown(sc, params, tmp: Path) -> None:
         ("process excitation", cost[cases[1][0]] - bare_cost, f"its draws alone: {rank} normals a sample, "
          f"{draw_process:.1f} ms; the in-chunk Toeplitz product alone (float32 BLAS) {toeplitz_ms:.1f} ms"),
         ("measurement noise", cost[cases[2][0]] - cost[cases[1][0]], f"the generator alone {measurement:.1f} ms, "
-         f"of which draws ({noisy} normals a sample) {draw_noise:.1f} ms, the rest its ARMA filter"),
+         f"of which draws ({noisy} normals a sample) {draw_noise:.1f} ms, the rest its ARMA filter; both block by "
+         f"block"),
         ("float32 Zarr writing", cost["+ float32 Zarr writing"], f"{raw / 1e6:.1f} MB a simulated s; the same "
          f"bytes as plain files, uncompressed, {raw_ms:.1f} ms"),
     ]  # fmt: skip

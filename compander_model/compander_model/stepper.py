@@ -187,10 +187,10 @@ class Discretization:
         for j in range(full):
             starts[j + 1] = self.phi_chunk @ starts[j]
         y = np.empty((self.n_out, n))
+        y_chunks = y[:, : full * m].reshape(self.n_out, full, m)  # a view: each batch is copied in once
         for j0 in range(0, full, BATCH):
             j1 = min(full, j0 + BATCH)
-            blk = (starts[j0:j1] @ self.table).reshape(j1 - j0, self.n_out, m)
-            y[:, j0 * m : j1 * m] = blk.transpose(1, 0, 2).reshape(self.n_out, (j1 - j0) * m)
+            y_chunks[:, j0:j1] = (starts[j0:j1] @ self.table).reshape(j1 - j0, self.n_out, m).transpose(1, 0, 2)
         if rest:
             cols = (np.arange(self.n_out)[:, None] * m + np.arange(rest)).ravel()
             y[:, full * m :] = (starts[full] @ self.table[:, cols]).reshape(self.n_out, rest)

@@ -12,6 +12,7 @@ import pytest
 from compander_model.faults import FaultSpec
 from compander_model.noise import NoiseConfig
 from compander_model.simulator import _all_finite
+from compander_model.stepper import BATCH
 from scipy.linalg.blas import dgemm as _dgemm
 
 from compander_model import Simulator, load_parameters
@@ -85,6 +86,25 @@ def _old_keyphasor(det, angles, first_index):
     return det._events(rows, first_index - 1 + cols, frac), pulse
 
 
+def _old_run_free(disc, x0, n):
+    """Discretization.run without inputs before: each batch transposed into a temporary, then copied into y."""
+    m = disc.chunk
+    full, rest = divmod(n, m)
+    starts = np.empty((full + 1, disc.n_state))
+    starts[0] = x0
+    for j in range(full):
+        starts[j + 1] = disc.phi_chunk @ starts[j]
+    y = np.empty((disc.n_out, n))
+    for j0 in range(0, full, BATCH):
+        j1 = min(full, j0 + BATCH)
+        blk = (starts[j0:j1] @ disc.table).reshape(j1 - j0, disc.n_out, m)
+        y[:, j0 * m : j1 * m] = blk.transpose(1, 0, 2).reshape(disc.n_out, (j1 - j0) * m)
+    if rest:
+        cols = (np.arange(disc.n_out)[:, None] * m + np.arange(rest)).ravel()
+        y[:, full * m :] = (starts[full] @ disc.table[:, cols]).reshape(disc.n_out, rest)
+    return y, disc.power(rest) @ starts[full]
+
+
 SPALL = {"severity": 0.5, "tooth": 3.0}
 
 
@@ -115,6 +135,19 @@ def test_modal_recursion_equals_the_group_loop(driven, chunks):
     _old_add_forced(disc._modal, old, flats, drives)
     assert not np.array_equal(new, base)
     assert _same(new, old)
+
+
+@pytest.mark.parametrize("n", [0, 1, 255, 256, 257, 2560, 3000, 4096])
+def test_free_run_equals_the_batch_copy(n):
+    """Stepping without process noise (chunk 256): the batches written straight into the output."""
+    sim = Simulator(process_excitation=0.0)
+    sim.advance(300)
+    disc = sim._disc
+    assert disc.gamma is None
+    x0 = np.random.default_rng(n).standard_normal(disc.n_state)
+    y, x = disc.run(x0, n)
+    y_old, x_old = _old_run_free(disc, x0, n)
+    assert _same(y, y_old) and _same(x, x_old)
 
 
 def test_mesh_outputs_equal_the_full_basis_and_remainder(driven):
