@@ -304,8 +304,11 @@ def _products(disc, fs: int, block_n: int) -> tuple[float, float]:
         for _ in range(blocks):
             flat @ toeplitz
 
+    from compander_model._blas import single_thread
+
     scale = 1e3 * fs / (blocks * chunks * disc.chunk)
-    return _best(free) * scale, _best(forced) * scale
+    with single_thread():  # as a run steps (Simulator.advance): threaded BLAS here is 10-20x slower under load
+        return _best(free) * scale, _best(forced) * scale
 
 
 def _raw_write(blocks, tmp: Path) -> float:

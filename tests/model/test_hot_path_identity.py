@@ -1,7 +1,8 @@
 """The per-block path made cheaper must give the numbers of the code it replaced, bit for bit.
 
 Each test holds the replaced code as it was (``_old_*``: main before the change) and compares on the simulator's own
-tables and data: the modal chunk recursion, the mesh-excitation outputs, the keyphasor detector and the finite check.
+tables and data: the modal chunk recursion, the free (noise-free) stepping, the mesh-excitation outputs, the keyphasor
+detector and the finite check.
 """
 
 import copy
