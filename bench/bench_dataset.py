@@ -1,7 +1,8 @@
 """Dataset benchmarks (run by hand; `source tools/ros_env.sh` first). Both measured side by side in one run.
 
     python bench/bench_dataset.py memory [--duration 3600 --formats zarr,npz,dataset]  # peak RSS of one long run
-    python bench/bench_dataset.py throughput [--runs 8 --duration 60 --order loop,1,2]
+    python bench/bench_dataset.py throughput [--runs 8 --duration 60 --order loop,1,2] [--spec SPEC.toml]
+    python bench/bench_dataset.py bound  # the fastest any implementation could be on this machine
 
 memory: `/usr/bin/time -v compander-model simulate --duration 3600 --fs 25600 --dtype float32 --out RUN.zarr`
   (the run loop and writer every dataset worker uses), then the same to RUN.npz (streamed through per-channel spool
@@ -17,6 +18,15 @@ throughput: the same runs (default noise + process excitation, float32 to disk) 
   run's CPU per simulated second part by part (stepping, process excitation, measurement noise, Zarr) with the
   floor of each: the Gaussian draws alone, the driven stepper's two BLAS products alone (free response float64,
   in-chunk Toeplitz float32, block by block as a run does them), the same bytes written as plain files.
+  --spec runs a given spec file instead (e.g. specs/balanced_classification.toml: its own runs, durations and
+  noise; --runs and --duration are then ignored).
+
+bound: a lower bound on the CPU per simulated second of ANY implementation of the default noisy run on this machine,
+  from its irreducible work alone, each part at the best rate measured here: its Gaussian draws (process-noise rank +
+  noisy channels a sample) at the fastest generator importable (numpy's; Intel MKL's vectorised inverse-CDF when
+  `mkl_random` happens to be installed: it is no dependency of the project), the noise-driven modal recursion's
+  multiply-adds at this core's float32 GEMM peak (1024^3 sgemm), the output bytes written uncompressed to the page
+  cache. Everything else (mesh excitation, ARMA filter, keyphasor, faults, compression, Python) counted as zero.
 """
 
 from __future__ import annotations
@@ -313,9 +323,69 @@ def _raw_write(blocks, tmp: Path) -> float:
     return _best(write)
 
 
+def bound(args) -> None:
+    from compander_model.params import load_parameters
+    from compander_model.recording import simulator_groups
+    from compander_model.scenario import make_simulator
+    from compander_model.spec import check_all, parse_spec
+
+    params = load_parameters()
+    sc = check_all(parse_spec(spec_text(1, 1.0)), params)[0][1]
+    sim = make_simulator(sc, params)
+    disc, (_, rank) = sim._discretization()
+    groups = simulator_groups(sim)
+    fs = int(sc.fs_hz)
+    noisy = sum(len(groups[g][0]) for g in ("probes", "speeds"))  # the channels with measurement noise
+    channels = sum(len(c) for c, _ in groups.values())
+    modes = disc._modal.lam_group.size if disc._modal is not None else disc.n_state // 2
+    lti_out = channels - len(groups["keyphasor_pulse"][0])
+    # per sample: each complex mode's increment from the inputs (2 real MACs an input), its update (4 MACs), each
+    # LTI output's noise-driven part from the modes' real and imaginary parts (2 MACs a mode)
+    macs = modes * rank * 2 + modes * 4 + lti_out * modes * 2
+    n_draws = (rank + noisy) * fs
+    rng = np.random.Generator(np.random.SFC64(1))
+    draws = {"numpy SFC64 float32 ziggurat": _best(lambda: rng.standard_normal(n_draws, dtype=np.float32), 7)}
+    try:
+        import mkl_random  # not a dependency: measured when present
+
+        st = mkl_random.MKLRandomState(1, brng="PHILOX4X32X10")
+        draws["Intel MKL Philox ICDF (mkl_random)"] = _best(lambda: st.standard_normal(n_draws, method="ICDF"), 7)
+    except ImportError:
+        pass
+    a = np.ones((1024, 1024), np.float32)
+    gflops = 2 * 1024**3 / _best(lambda: a @ a, 5) / 1e9
+    buf = np.ones(channels * fs, np.float32)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_bound_", dir=args.tmp))
+
+    def write():
+        with open(tmp / "x.bin", "wb") as fh:
+            fh.write(memoryview(buf))
+        (tmp / "x.bin").unlink()
+
+    try:
+        write_ms = _best(write, 7) * 1e3
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    step_ms = 2 * macs * fs / (gflops * 1e9) * 1e3
+    print(f"one simulated second at {fs} Hz, default noise + process excitation (load {os.getloadavg()[0]:.1f}):")
+    for name, s in draws.items():
+        print(f"  {n_draws / 1e6:.2f} M normals ({rank} process + {noisy} channels a sample), {name}: {s * 1e3:.2f} ms")
+    print(
+        f"  modal recursion ({modes} complex modes, {rank} inputs, {lti_out} outputs): {macs} MACs a sample at the "
+        f"float32 GEMM peak {gflops:.0f} GFLOP/s: {step_ms:.2f} ms"
+    )
+    print(f"  {buf.nbytes / 1e6:.1f} MB float32 written uncompressed ({channels} channels): {write_ms:.2f} ms")
+    best = min(draws.values()) * 1e3
+    total = best + step_ms + write_ms
+    print(
+        f"  bound: {total:.2f} ms CPU per simulated s a core -> at most {1e3 / total:.0f}x a core, "
+        f"{2e3 / total:.0f}x on 2 cores (400x needs <= 5.0 ms a core)"
+    )
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=("memory", "throughput"))
+    p.add_argument("what", choices=("memory", "throughput", "bound"))
     p.add_argument("--duration", type=float, default=None, help="s per run (memory 3600, throughput 10)")
     p.add_argument("--runs", type=int, default=8)
     p.add_argument("--order", default="loop,1,2", help="throughput: what to run, in order (loop, 1, 2)")
@@ -324,7 +394,7 @@ def main() -> None:
     args = p.parse_args()
     if args.duration is None:
         args.duration = 3600.0 if args.what == "memory" else 60.0
-    (memory if args.what == "memory" else throughput)(args)
+    {"memory": memory, "throughput": throughput, "bound": bound}[args.what](args)
 
 
 if __name__ == "__main__":
