@@ -19,7 +19,7 @@ throughput: the same runs (default noise + process excitation, float32 to disk) 
   floor of each: the Gaussian draws alone, the driven stepper's two BLAS products alone (free response float64,
   in-chunk Toeplitz float32, block by block as a run does them), the same bytes written as plain files.
   --spec runs a given spec file instead (e.g. specs/balanced_classification.toml: its own runs, durations and
-  noise; --runs and --duration are then ignored).
+  noise; --runs and --duration are then ignored; no breakdown).
 
 bound: a lower bound on the CPU per simulated second of ANY implementation of the default noisy run on this machine,
   from its irreducible work alone, each part at the best rate measured here: its Gaussian draws (process-noise rank +
@@ -131,13 +131,13 @@ def throughput(args) -> None:
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_dataset_", dir=args.tmp))
     try:
-        text = spec_text(args.runs, args.duration)
+        text = Path(args.spec).read_text() if args.spec else spec_text(args.runs, args.duration)
         (tmp / "spec.toml").write_text(text)
         params = load_parameters()
         ptext = Path(params.path).read_text()
         spec = parse_spec(text)
         scenarios = check_all(spec, params)
-        sim_s = args.runs * args.duration
+        sim_s = sum(sc.duration_s for _, sc in scenarios)
         rows = []
         for k, what in enumerate(args.order.split(",")):
             out = tmp / f"out{k}"
@@ -146,7 +146,7 @@ def throughput(args) -> None:
             stats: dict = {}
             if what == "loop":
                 runs = [
-                    run_task(RunTask(i, cls, sc, str(out), "float32", spec.chunk_samples, ptext, "x"))["run"]
+                    run_task(RunTask(i, cls, sc, str(out), spec.dtype, spec.chunk_samples, ptext, "x"))["run"]
                     for i, (cls, sc) in enumerate(scenarios)
                 ]
                 name = "single-process loop"
@@ -160,8 +160,11 @@ def throughput(args) -> None:
             cpu = (_cpu_self() - c0) + (_cpu_children() - k0)
             rows.append((name, wall, cpu, sum(r["cpu_s"] for r in runs), stats, load0, os.getloadavg()[0]))
             shutil.rmtree(out, ignore_errors=True)
-        print(f"{args.runs} runs x {args.duration:g} s at 25.6 kHz, float32 to disk, noise {NOISE} + process")
-        print("excitation at the parameter file's levels, side by side in one run (nice -n 10 on a shared machine):")
+        if args.spec:
+            print(f"{args.spec}: {len(scenarios)} runs, {sim_s:g} simulated s, {spec.dtype} to disk, side by side:")
+        else:
+            print(f"{args.runs} runs x {args.duration:g} s at 25.6 kHz, float32 to disk, noise {NOISE} + process")
+            print("excitation at the parameter file's levels, side by side in one run:")
         print("  wall depends on the others' load; CPU = all processes (loop, or client + scheduler + nannies +")
         print("  workers, cluster start-up included); 'runs' = the CPU of the runs themselves (their processes)")
         loop_wall = next((w for n, w, *_ in rows if n.startswith("single")), None)
@@ -190,7 +193,8 @@ def throughput(args) -> None:
                 f"CPU (the work does not grow with the workers when this is ~1; the wall ratio reaches ~2 only on "
                 f"2 free cores)"
             )
-        breakdown(scenarios[0][1], params, tmp)
+        if not args.spec:  # the breakdown is of the default noisy run
+            breakdown(scenarios[0][1], params, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -388,6 +392,7 @@ def main() -> None:
     p.add_argument("what", choices=("memory", "throughput", "bound"))
     p.add_argument("--duration", type=float, default=None, help="s per run (memory 3600, throughput 10)")
     p.add_argument("--runs", type=int, default=8)
+    p.add_argument("--spec", default=None, help="throughput: run this spec file instead of --runs x --duration")
     p.add_argument("--order", default="loop,1,2", help="throughput: what to run, in order (loop, 1, 2)")
     p.add_argument("--tmp", default=os.environ.get("TMPDIR", "/tmp"))
     p.add_argument("--formats", default="zarr,npz,dataset", help="memory: which outputs, in order")
