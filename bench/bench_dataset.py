@@ -22,11 +22,12 @@ throughput: the same runs (default noise + process excitation, float32 to disk) 
   noise; --runs and --duration are then ignored; no breakdown).
 
 bound: a lower bound on the CPU per simulated second of ANY implementation of the default noisy run on this machine,
-  from its irreducible work alone, each part at the best rate measured here: its Gaussian draws (process-noise rank +
-  noisy channels a sample) at the fastest generator importable (numpy's; Intel MKL's vectorised inverse-CDF when
-  `mkl_random` happens to be installed: it is no dependency of the project), the noise-driven modal recursion's
-  multiply-adds at this core's float32 GEMM peak (1024^3 sgemm), the output bytes written uncompressed to the page
-  cache. Everything else (mesh excitation, ARMA filter, keyphasor, faults, compression, Python) counted as zero.
+  from the work every exact run must do, each part at the best rate measured here: its Gaussian draws (process-noise
+  rank + noisy channels a sample) at the fastest generator importable (numpy's; Intel MKL's vectorised inverse-CDF
+  when `mkl_random` happens to be installed: it is no dependency of the project), the noise-driven recursion's
+  multiply-adds in the cheapest exact realisation we know (modal coordinates, trapezoidal noise factor) at this core's
+  float32 GEMM peak (1024^3 sgemm), the output bytes written uncompressed to the page cache. Everything else (mesh
+  excitation, ARMA filter, keyphasor, faults, compression, Python) counted as zero.
 """
 
 from __future__ import annotations
@@ -343,9 +344,11 @@ def bound(args) -> None:
     channels = sum(len(c) for c, _ in groups.values())
     modes = disc._modal.lam_group.size if disc._modal is not None else disc.n_state // 2
     lti_out = channels - len(groups["keyphasor_pulse"][0])
-    # per sample: each complex mode's increment from the inputs (2 real MACs an input), its update (4 MACs), each
-    # LTI output's noise-driven part from the modes' real and imaginary parts (2 MACs a mode)
-    macs = modes * rank * 2 + modes * 4 + lti_out * modes * 2
+    # per sample, in the cheapest exact realisation we know (modal, noise factor trapezoidal: mode i driven by the
+    # inputs j <= i only): the modes' increments (2 real MACs a complex-by-real product), their update (4 MACs
+    # each), each LTI output's noise-driven part from the modes' real and imaginary parts (2 MACs a mode)
+    factor = sum(min(i + 1, rank) for i in range(modes))  # non-zero complex entries of a (modes x rank) trapezoid
+    macs = 2 * factor + modes * 4 + lti_out * modes * 2
     n_draws = (rank + noisy) * fs
     rng = np.random.Generator(np.random.SFC64(1))
     draws = {"numpy SFC64 float32 ziggurat": _best(lambda: rng.standard_normal(n_draws, dtype=np.float32), 7)}
