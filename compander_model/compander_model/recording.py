@@ -512,11 +512,75 @@ def _json_safe(value):
     return value
 
 
+def _complete(*aws):
+    """Await ``aws`` concurrently, every one to its end even if one fails (so no write of a failed run is still
+    under way when its folder is removed); the first failure is raised."""
+    import asyncio
+
+    async def run():
+        for result in await asyncio.gather(*aws, return_exceptions=True):
+            if isinstance(result, BaseException):
+                raise result
+
+    return run()
+
+
+def _sync(coro):
+    """Run ``coro`` on zarr's event-loop thread (what zarr's own synchronous API does): one round trip."""
+    from zarr.core.sync import sync
+
+    return sync(coro)
+
+
+_DEFAULT = "default"  # fill value: zarr's default for the dtype
+
+
+@functools.lru_cache(maxsize=64)
+def _array_template(shape: tuple, chunks: tuple, dtype: str, fill_value, waveform: bool, dims: tuple):
+    """(metadata, {key: zarr.json document}) of one array as zarr's own ``create_array`` makes it. Writing the
+    documents is then all it takes to create the array in a fresh run group: zarr's per-array work (parsing,
+    existence and parent checks: ~5 ms CPU an array, 11 arrays a run) is done once per layout, and once per
+    shape only the shape and chunk grid change (the metadata's own ``replace``, as zarr's resize does).
+    ``waveform``: the Blosc codec of the waveforms, else zarr's defaults."""
+    from dataclasses import replace
+
+    from zarr.core.buffer import default_buffer_prototype
+
+    grid = {"name": "regular", "configuration": {"chunk_shape": chunks}}
+    meta = replace(_array_base(len(shape), dtype, fill_value, waveform, dims), shape=shape, chunk_grid=grid)
+    return meta, meta.to_buffer_dict(default_buffer_prototype())
+
+
+@functools.lru_cache(maxsize=32)
+def _array_base(ndim: int, dtype: str, fill_value, waveform: bool, dims: tuple):
+    """The metadata zarr.create_array gives such an array (of shape 1 x ... x 1), made on a memory store."""
+    zarr = _zarr()
+    kw: dict[str, Any] = {"compressors": WAVEFORM_CODEC} if waveform else {}
+    if fill_value != _DEFAULT:
+        kw["fill_value"] = fill_value
+    store = zarr.storage.MemoryStore()
+    return zarr.create_array(store, shape=(1,) * ndim, dtype=dtype, dimension_names=dims, **kw).metadata
+
+
+async def _create_array(root, name: str, template, config=None):
+    """Create array ``name`` of the fresh group ``root`` from :func:`_array_template`: its documents, as
+    ``create_array`` writes them."""
+    from zarr import AsyncArray
+
+    meta, docs = template
+    path = root.store_path / name
+    await _complete(*((path / key).set(doc) for key, doc in docs.items()))
+    return AsyncArray(meta, path, config=config)
+
+
 class RunWriter:
     """Streams one run into a Zarr v3 group at ``url`` (a path or an fsspec URL), block by block.
 
     Samples are buffered until a whole time chunk is full, so each chunk is written once; memory is bounded by
     one chunk per group. Layout (arrays and attributes) is described in the README's "Datasets" section.
+    Zarr's asynchronous API does the work in three kinds of round trip to its event loop: the group and every
+    waveform array at once, each time chunk of all groups at once, and the rest of the run at :meth:`close`; the
+    arrays' metadata is zarr's own (:func:`_array_template`).
     """
 
     def __init__(
@@ -532,31 +596,41 @@ class RunWriter:
     ):
         if dtype not in DTYPES:
             raise RecordingError(f"dtype = {dtype!r} is not allowed; allowed: {', '.join(DTYPES)}")
-        zarr = _zarr()
         self.url, self.fs_hz, self.n_total, self.first_index = url, fs_hz, int(n_total), int(first_index)
         self.chunk = max(1, min(int(chunk), self.n_total))
         self.dtype = np.dtype(dtype)
         self.config = dict(config or {})
-        self.root = zarr.open_group(url, mode="w", zarr_format=3)
-        dims = {g.name: g.dimension for g in CHANNEL_GROUPS}
         self.groups = groups
-        self.arrays = {}
-        self.buffers = {}
-        for name, (channels, _units) in groups.items():
-            self.arrays[name] = self.root.create_array(
-                name,
-                shape=(len(channels), self.n_total),
-                chunks=(len(channels), self.chunk),
-                dtype=self.dtype,
-                compressors=WAVEFORM_CODEC,
-                fill_value=np.nan,
-                config={"write_empty_chunks": True},  # a waveform chunk is never all NaN: skip zarr's check of it
-                dimension_names=(dims.get(name, f"{name}_channel"), "sample"),
+        self.buffers = {name: np.empty((len(c), self.chunk), self.dtype) for name, (c, _u) in groups.items()}
+        dims = {g.name: g.dimension for g in CHANNEL_GROUPS}
+        templates = {
+            name: _array_template(
+                (len(c), self.n_total),
+                (len(c), self.chunk),
+                self.dtype.name,
+                np.nan,
+                True,
+                (dims.get(name, f"{name}_channel"), "sample"),
             )
-            self.buffers[name] = np.empty((len(channels), self.chunk), self.dtype)
+            for name, (c, _u) in groups.items()
+        }
+        self.root, self.arrays = _sync(self._create(templates))
         self._filled = 0  # samples in the buffers
         self._written = 0  # samples flushed to the arrays
         self._events = EventLog()
+
+    async def _create(self, templates):
+        from zarr.api.asynchronous import open_group
+
+        root = await open_group(self.url, mode="w", zarr_format=3)  # emptied: no node of a former attempt is left
+        config = {"write_empty_chunks": True}  # a waveform chunk is never all NaN: skip zarr's check of it
+        arrays = {}
+
+        async def create(name: str) -> None:
+            arrays[name] = await _create_array(root, name, templates[name], config)
+
+        await _complete(*map(create, templates))
+        return root, {name: arrays[name] for name in templates}
 
     def append(self, arrays: dict[str, np.ndarray], events=()) -> None:
         """Add the next block: {group: (channels, n)}; ``events`` are simulator KeyphasorEvents."""
@@ -575,10 +649,16 @@ class RunWriter:
         self._events.add(events)
 
     def _flush(self) -> None:
+        _sync(self._write_chunks())
+
+    def _write_chunks(self):
+        """The buffered samples of every group, concurrently; the buffers are free again when it is done."""
         lo, hi = self._written, self._written + self._filled
-        for name, arr in self.arrays.items():
-            arr[:, lo:hi] = self.buffers[name][:, : self._filled]
         self._written, self._filled = hi, 0
+        cols = slice(lo, hi)
+        return _complete(
+            *(a.setitem((slice(None), cols), self.buffers[k][:, : hi - lo]) for k, a in self.arrays.items())
+        )
 
     def add_keyphasor(self, tracks: dict[str, KeyphasorTrack]) -> None:
         """Add whole keyphasor tracks (bag conversion)."""
@@ -587,29 +667,19 @@ class RunWriter:
 
     def close(self, faults: list[FaultInterval], shafts) -> None:
         """Write the rest: last partial chunk, keyphasor events, fault mask and the attributes."""
-        if self._filled:
-            self._flush()
-        if self._written != self.n_total:
-            raise RecordingError(f"run ended after {self._written} of {self.n_total} samples")
+        if self._written + self._filled != self.n_total:
+            raise RecordingError(f"run ended after {self._written + self._filled} of {self.n_total} samples")
+        events = {}
         for shaft, k in self._events.tracks(shafts, self.fs_hz).items():
             for suffix, values in (("sample_index", k.sample_index), ("fraction", k.fraction)):
-                self.root.create_array(
-                    f"keyphasor_{shaft}_{suffix}",
-                    data=values,
-                    chunks=(max(1, min(1 << 16, values.size)),),
-                    dimension_names=(f"keyphasor_{shaft}_event",),
-                )
-        mask = self.root.create_array(
-            "fault_mask",
-            shape=(len(faults), self.n_total),
-            chunks=(max(1, len(faults)), self.chunk),
-            dtype=bool,
-            fill_value=False,
-            dimension_names=("fault", "sample"),
+                chunks = (max(1, min(1 << 16, values.size)),)
+                dims = (f"keyphasor_{shaft}_event",)
+                meta = _array_template(values.shape, chunks, values.dtype.name, _DEFAULT, False, dims)
+                events[f"keyphasor_{shaft}_{suffix}"] = meta, values
+        rows = len(faults)
+        mask = _array_template(
+            (rows, self.n_total), (max(1, rows), self.chunk), "bool", False, False, ("fault", "sample")
         )
-        for lo in range(0, self.n_total, self.chunk) if faults else ():
-            hi = min(lo + self.chunk, self.n_total)
-            mask[:, lo:hi] = fault_mask(faults, self.first_index + lo, self.first_index + hi)
         attrs = {
             "format": FORMAT,
             "fs_hz": self.fs_hz,
@@ -621,7 +691,27 @@ class RunWriter:
             "faults": [f.to_dict() for f in faults],
             "config": self.config,
         }
-        self.root.update_attributes(_json_safe(attrs))  # one metadata write, last: a run without "format" is incomplete
+        _sync(self._finish(events, mask, faults, _json_safe(attrs)))
+
+    async def _finish(self, events, mask_template, faults, attrs) -> None:
+        root = self.root
+
+        async def store(name: str, template, values: np.ndarray) -> None:
+            arr = await _create_array(root, name, template)
+            await arr.setitem(slice(None), values)
+
+        async def mask() -> None:
+            arr = await _create_array(root, "fault_mask", mask_template)
+            for lo in range(0, self.n_total, self.chunk) if faults else ():  # one chunk at a time: bounded memory
+                hi = min(lo + self.chunk, self.n_total)
+                mask = fault_mask(faults, self.first_index + lo, self.first_index + hi)
+                await arr.setitem((slice(None), slice(lo, hi)), mask)
+
+        work = [mask(), *(store(name, t, v) for name, (t, v) in events.items())]
+        if self._filled:
+            work.append(self._write_chunks())
+        await _complete(*work)
+        await root.update_attributes(attrs)  # one metadata write, last: a run without "format" is incomplete
 
 
 def write_recording(rec: Recording, url: str, dtype: str = "float32", chunk: int = DEFAULT_CHUNK) -> None:
