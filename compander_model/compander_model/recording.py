@@ -451,38 +451,49 @@ class NpzWriter:
 
 
 class EventLog:
-    """Keyphasor events of a run, kept as small numpy arrays per block (16 bytes an event, not Python objects)."""
+    """Keyphasor events of a run, kept as the blocks' small numpy arrays (shaft row, sample index, fraction: no
+    Python objects, no per-shaft split per block); :meth:`tracks` splits them by shaft once, at the end."""
 
     def __init__(self):
-        self._parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self._shafts: dict[str, int] = {}  # shaft -> row in the log, in order of first appearance
+        self._rows: dict[tuple[str, ...], np.ndarray | None] = {}  # a block's shaft names -> its rows (None: same)
+        self._parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (row, sample index, fraction) per block
+
+    def _add(self, shafts: tuple[str, ...], row: np.ndarray, index: np.ndarray, fraction: np.ndarray) -> None:
+        if shafts not in self._rows:
+            rows = [self._shafts.setdefault(s, len(self._shafts)) for s in shafts]
+            self._rows[shafts] = None if rows == list(range(len(shafts))) else np.array(rows, np.int64)
+        lut = self._rows[shafts]
+        self._parts.append((row if lut is None else lut[row], index, fraction))
 
     def add(self, events) -> None:
-        """Simulator KeyphasorEvents of one block."""
+        """Simulator KeyphasorEvents of one block (or a sequence of KeyphasorEvent)."""
         if not events:
             return
         if isinstance(events, KeyphasorEvents):  # the simulator's arrays: no event objects
-            for r, shaft in enumerate(events.shafts):
-                sel = events.row == r
-                if sel.any():
-                    self._parts.setdefault(shaft, []).append((events.sample_index[sel], events.fraction[sel]))
+            self._add(tuple(events.shafts), events.row, events.sample_index, events.fraction)
             return
-        shafts = np.array([ev.shaft for ev in events])
+        shafts = tuple(dict.fromkeys(ev.shaft for ev in events))  # in order of first appearance
+        pos = {s: k for k, s in enumerate(shafts)}
+        row = np.fromiter((pos[ev.shaft] for ev in events), np.int64, len(events))
         index = np.fromiter((ev.sample_index for ev in events), np.int64, len(events))
         fraction = np.fromiter((ev.fraction for ev in events), np.float64, len(events))
-        for shaft in dict.fromkeys(shafts.tolist()):  # in order of first appearance
-            sel = shafts == shaft
-            self._parts.setdefault(shaft, []).append((index[sel], fraction[sel]))
+        self._add(shafts, row, index, fraction)
 
     def add_track(self, shaft: str, track: KeyphasorTrack) -> None:
-        self._parts.setdefault(shaft, []).append((np.asarray(track.sample_index, np.int64), track.fraction))
+        index = np.asarray(track.sample_index, np.int64)
+        self._add((shaft,), np.zeros(index.size, np.int64), index, np.asarray(track.fraction, np.float64))
 
     def tracks(self, shafts, fs_hz: float) -> dict[str, KeyphasorTrack]:
+        """{shaft: its events in the order they were added}, for each of ``shafts``."""
+        parts = self._parts
+        row = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int64)
+        index = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.int64)
+        fraction = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, np.float64)
         out = {}
         for shaft in shafts:
-            parts = self._parts.get(shaft, [])
-            idx = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int64)
-            frac = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.float64)
-            out[shaft] = KeyphasorTrack(idx, frac, fs_hz)
+            sel = row == self._shafts.get(shaft, -1)
+            out[shaft] = KeyphasorTrack(index[sel], fraction[sel], fs_hz)
         return out
 
 
