@@ -663,13 +663,25 @@ class RunWriter:
         _sync(self._write_chunks())
 
     def _write_chunks(self):
-        """The buffered samples of every group, concurrently; the buffers are free again when it is done."""
-        lo, hi = self._written, self._written + self._filled
-        self._written, self._filled = hi, 0
-        cols = slice(lo, hi)
-        return _complete(
-            *(a.setitem((slice(None), cols), self.buffers[k][:, : hi - lo]) for k, a in self.arrays.items())
-        )
+        """The buffered samples: one whole time chunk of every group (the last one padded with the fill value,
+        NaN, as zarr stores an edge chunk), encoded by each array's own codec pipeline and stored under its chunk
+        key, all groups concurrently. What ``setitem`` does for a whole chunk, without its selection, merge and
+        empty-chunk machinery (~0.8 ms CPU a chunk). The buffers are free again when it is done."""
+        from zarr.core.buffer import default_buffer_prototype
+
+        proto = default_buffer_prototype()
+        coords = (0, self._written // self.chunk)
+        if self._filled < self.chunk:
+            for buf in self.buffers.values():
+                buf[:, self._filled :] = np.nan
+        self._written, self._filled = self._written + self._filled, 0
+
+        async def put(arr, buf: np.ndarray) -> None:
+            spec = arr.metadata.get_chunk_spec(coords, arr.config, proto)
+            (data,) = await arr.codec_pipeline.encode([(proto.nd_buffer.from_numpy_array(buf), spec)])
+            await (arr.store_path / arr.metadata.encode_chunk_key(coords)).set(data)
+
+        return _complete(*(put(a, self.buffers[k]) for k, a in self.arrays.items()))
 
     def add_keyphasor(self, tracks: dict[str, KeyphasorTrack]) -> None:
         """Add whole keyphasor tracks (bag conversion)."""
