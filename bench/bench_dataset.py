@@ -247,6 +247,16 @@ def breakdown(sc, params, tmp: Path) -> None:
         w.close([], sim.keyphasor_shafts)
 
     cost["+ float32 Zarr writing"] = _best(write) / dur * 1e3
+    first, first_events = keep.blocks[0]
+    first_n = next(iter(first.values())).shape[1]
+
+    def write_short(k=[0]):  # noqa: B006 - a counter
+        k[0] += 1  # the cost of a run as such: a run of one block (group, 11 arrays, chunks, attributes)
+        w = RunWriter(str(tmp / f"s{k[0]}.zarr"), sc.fs_hz, groups, first_n, "float32")
+        w.append(first, first_events)
+        w.close([], sim.keyphasor_shafts)
+
+    per_run_ms = _best(write_short, 5) * 1e3
     fs = int(sc.fs_hz)
     rng = np.random.Generator(np.random.SFC64(1))
     draw_process = _best(lambda: rng.standard_normal((fs, rank), dtype=np.float32)) * 1e3
@@ -266,7 +276,8 @@ def breakdown(sc, params, tmp: Path) -> None:
         ("measurement noise", cost[cases[2][0]] - cost[cases[1][0]], f"the generator alone {measurement:.1f} ms, "
          f"of which draws ({noisy} normals a sample) {draw_noise:.1f} ms, the rest its ARMA filter"),
         ("float32 Zarr writing", cost["+ float32 Zarr writing"], f"{raw / 1e6:.1f} MB a simulated s; the same "
-         f"bytes as plain files, uncompressed, {raw_ms:.1f} ms"),
+         f"bytes as plain files, uncompressed, {raw_ms:.1f} ms; {per_run_ms:.1f} ms a run as such (a run of "
+         f"{first_n / sc.fs_hz:g} s)"),
     ]  # fmt: skip
     for name, ms, floor in parts:
         print(f"    {name:<22} {ms:6.1f} ms   ({floor})")

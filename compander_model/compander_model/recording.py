@@ -607,6 +607,7 @@ class RunWriter:
     ):
         if dtype not in DTYPES:
             raise RecordingError(f"dtype = {dtype!r} is not allowed; allowed: {', '.join(DTYPES)}")
+        _zarr()
         self.url, self.fs_hz, self.n_total, self.first_index = url, fs_hz, int(n_total), int(first_index)
         self.chunk = max(1, min(int(chunk), self.n_total))
         self.dtype = np.dtype(dtype)
@@ -697,8 +698,8 @@ class RunWriter:
             for suffix, values in (("sample_index", k.sample_index), ("fraction", k.fraction)):
                 chunks = (max(1, min(1 << 16, values.size)),)
                 dims = (f"keyphasor_{shaft}_event",)
-                meta = _array_template(values.shape, chunks, values.dtype.name, _DEFAULT, False, dims)
-                events[f"keyphasor_{shaft}_{suffix}"] = meta, values
+                template = _array_template(values.shape, chunks, values.dtype.name, _DEFAULT, False, dims)
+                events[f"keyphasor_{shaft}_{suffix}"] = template, values
         rows = len(faults)
         mask = _array_template(
             (rows, self.n_total), (max(1, rows), self.chunk), "bool", False, False, ("fault", "sample")
@@ -727,8 +728,8 @@ class RunWriter:
             arr = await _create_array(root, "fault_mask", mask_template)
             for lo in range(0, self.n_total, self.chunk) if faults else ():  # one chunk at a time: bounded memory
                 hi = min(lo + self.chunk, self.n_total)
-                mask = fault_mask(faults, self.first_index + lo, self.first_index + hi)
-                await arr.setitem((slice(None), slice(lo, hi)), mask)
+                block = fault_mask(faults, self.first_index + lo, self.first_index + hi)
+                await arr.setitem((slice(None), slice(lo, hi)), block)  # zarr skips an all-False chunk
 
         work = [mask(), *(store(name, t, v) for name, (t, v) in events.items())]
         if self._filled:
