@@ -584,6 +584,26 @@ async def _create_array(root, name: str, template, config=None):
     return AsyncArray(meta, path, config=config)
 
 
+async def _put_chunk(arr, coords: tuple[int, ...], block: np.ndarray) -> None:
+    """Store ``block`` as the chunk of ``arr`` at ``coords``, as zarr's ``setitem`` stores a whole chunk: an edge
+    chunk padded with the fill value, encoded by the array's own codec pipeline, under its chunk key; left out
+    when all fill and the array does not write empty chunks. Without setitem's selection and merge machinery:
+    ~0.8 ms CPU less a chunk."""
+    from zarr.core.buffer import default_buffer_prototype
+
+    proto = default_buffer_prototype()
+    spec = arr.metadata.get_chunk_spec(coords, arr.config, proto)
+    if block.shape != spec.shape:
+        whole = np.full(spec.shape, spec.fill_value, block.dtype)
+        whole[tuple(slice(0, k) for k in block.shape)] = block
+        block = whole
+    chunk = proto.nd_buffer.from_numpy_array(block)
+    if not spec.config.write_empty_chunks and chunk.all_equal(spec.fill_value):
+        return
+    (data,) = await arr.codec_pipeline.encode([(chunk, spec)])
+    await (arr.store_path / arr.metadata.encode_chunk_key(coords)).set(data)
+
+
 class RunWriter:
     """Streams one run into a Zarr v3 group at ``url`` (a path or an fsspec URL), block by block.
 
@@ -664,25 +684,11 @@ class RunWriter:
         _sync(self._write_chunks())
 
     def _write_chunks(self):
-        """The buffered samples: one whole time chunk of every group (the last one padded with the fill value,
-        NaN, as zarr stores an edge chunk), encoded by each array's own codec pipeline and stored under its chunk
-        key, all groups concurrently. What ``setitem`` does for a whole chunk, without its selection, merge and
-        empty-chunk machinery (~0.8 ms CPU a chunk). The buffers are free again when it is done."""
-        from zarr.core.buffer import default_buffer_prototype
-
-        proto = default_buffer_prototype()
-        coords = (0, self._written // self.chunk)
-        if self._filled < self.chunk:
-            for buf in self.buffers.values():
-                buf[:, self._filled :] = np.nan
-        self._written, self._filled = self._written + self._filled, 0
-
-        async def put(arr, buf: np.ndarray) -> None:
-            spec = arr.metadata.get_chunk_spec(coords, arr.config, proto)
-            (data,) = await arr.codec_pipeline.encode([(proto.nd_buffer.from_numpy_array(buf), spec)])
-            await (arr.store_path / arr.metadata.encode_chunk_key(coords)).set(data)
-
-        return _complete(*(put(a, self.buffers[k]) for k, a in self.arrays.items()))
+        """The buffered samples, one time chunk of every group, all groups concurrently (:func:`_put_chunk`); the
+        buffers are free again when it is done."""
+        coords, n = (0, self._written // self.chunk), self._filled
+        self._written, self._filled = self._written + n, 0
+        return _complete(*(_put_chunk(a, coords, self.buffers[k][:, :n]) for k, a in self.arrays.items()))
 
     def add_keyphasor(self, tracks: dict[str, KeyphasorTrack]) -> None:
         """Add whole keyphasor tracks (bag conversion)."""
@@ -722,14 +728,15 @@ class RunWriter:
 
         async def store(name: str, template, values: np.ndarray) -> None:
             arr = await _create_array(root, name, template)
-            await arr.setitem(slice(None), values)
+            step = arr.metadata.chunks[0]
+            for k, lo in enumerate(range(0, values.size, step)):
+                await _put_chunk(arr, (k,), values[lo : lo + step])
 
         async def mask() -> None:
             arr = await _create_array(root, "fault_mask", mask_template)
-            for lo in range(0, self.n_total, self.chunk) if faults else ():  # one chunk at a time: bounded memory
+            for k, lo in enumerate(range(0, self.n_total, self.chunk) if faults else ()):  # one chunk at a time
                 hi = min(lo + self.chunk, self.n_total)
-                block = fault_mask(faults, self.first_index + lo, self.first_index + hi)
-                await arr.setitem((slice(None), slice(lo, hi)), block)  # zarr skips an all-False chunk
+                await _put_chunk(arr, (0, k), fault_mask(faults, self.first_index + lo, self.first_index + hi))
 
         work = [mask(), *(store(name, t, v) for name, (t, v) in events.items())]
         if self._filled:

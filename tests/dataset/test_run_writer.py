@@ -18,6 +18,7 @@ from compander_model.recording import (  # noqa: E402
     FORMAT,
     WAVEFORM_CODEC,
     FaultInterval,
+    KeyphasorTrack,
     RecordingError,
     RunWriter,
     _complete,
@@ -53,8 +54,9 @@ def blocks(n: int, seed: int = 0):
         lo = hi
 
 
-def reference(url: str, n: int, dtype: str, chunk: int, first: int, faults, config) -> None:
-    """The run layout through zarr's synchronous API: open_group, create_array, setitem, update_attributes."""
+def reference(url: str, n: int, dtype: str, chunk: int, first: int, faults, config, tracks=None) -> None:
+    """The run layout through zarr's synchronous API: open_group, create_array, setitem, update_attributes.
+    ``tracks``: {shaft: (sample_index, fraction)} instead of the blocks' events."""
     root = zarr.open_group(url, mode="w", zarr_format=3)
     chunk = max(1, min(chunk, n))  # the writer's chunk: at most the run
     dims = {g.name: g.dimension for g in CHANNEL_GROUPS}
@@ -65,6 +67,7 @@ def reference(url: str, n: int, dtype: str, chunk: int, first: int, faults, conf
         for s, i, f in evs:
             events[s][0].append(i)
             events[s][1].append(f)
+    events = events if tracks is None else tracks
     for name, (channels, _) in GROUPS.items():
         arr = root.create_array(
             name,
@@ -113,12 +116,16 @@ def reference(url: str, n: int, dtype: str, chunk: int, first: int, faults, conf
     root.update_attributes(_json_safe(attrs))
 
 
-def written(url: str, n: int, dtype: str, chunk: int, first: int, faults, config) -> None:
+def written(url: str, n: int, dtype: str, chunk: int, first: int, faults, config, tracks=None) -> None:
     from compander_model.sensors import KeyphasorEvent
 
     w = RunWriter(url, FS, GROUPS, n, dtype, chunk, first, config)
     for arrays, evs, _, _ in blocks(n):
-        w.append(arrays, [KeyphasorEvent(s, int(i), float(f), (i + f) / FS) for s, i, f in evs])
+        w.append(
+            arrays, [KeyphasorEvent(s, int(i), float(f), (i + f) / FS) for s, i, f in evs] if tracks is None else ()
+        )
+    if tracks is not None:
+        w.add_keyphasor({s: KeyphasorTrack(i, f, FS) for s, (i, f) in tracks.items()})
     w.close(faults, SHAFTS)
 
 
@@ -151,6 +158,25 @@ def test_stored_bytes_equal_zarrs_own_writes(tmp_path, n, dtype, chunk, first, f
     rec = read_run(str(tmp_path / "run.zarr"))
     whole = np.concatenate([a["probes"] for a, *_ in blocks(n)], axis=1).astype(dtype)
     np.testing.assert_array_equal(rec.groups["probes"].data[:], whole)
+
+
+def test_long_event_tracks_equal_zarrs_own_writes(tmp_path):
+    """Event arrays longer than their 65536-event chunk (an edge chunk padded with zeros), and a chunk of all
+    zeros, which zarr leaves out (its fill value): as zarr's own writes."""
+    rng = np.random.default_rng(1)
+    many = 65536 + 4465
+    fraction = np.concatenate([rng.random(65536), np.zeros(many - 65536)])  # the second chunk: all fill value
+    tracks = {"p1": (np.arange(many, dtype=np.int64), fraction), "p2": (np.array([0, 3], np.int64), np.zeros(2))}
+    tracks["p3"] = (np.zeros(0, np.int64), np.zeros(0))
+    args = (2000, "float32", 1024, 0, FAULTS, {})
+    reference(str(tmp_path / "ref.zarr"), *args, tracks=tracks)
+    written(str(tmp_path / "run.zarr"), *args, tracks=tracks)
+    ref, run = tree(tmp_path / "ref.zarr"), tree(tmp_path / "run.zarr")
+    assert sorted(run) == sorted(ref)
+    assert [k for k in ref if run[k] != ref[k]] == []
+    assert "keyphasor_p1_fraction/c/1" not in run and "keyphasor_p1_sample_index/c/1" in run
+    rec = read_run(str(tmp_path / "run.zarr"))
+    np.testing.assert_array_equal(rec.keyphasor["p1"].fraction, fraction)
 
 
 def test_a_run_is_complete_only_once_closed(tmp_path):
