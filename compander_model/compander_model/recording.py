@@ -592,7 +592,8 @@ async def _put_chunk(arr, coords: tuple[int, ...], block: np.ndarray) -> None:
     from zarr.core.buffer import default_buffer_prototype
 
     proto = default_buffer_prototype()
-    spec = arr.metadata.get_chunk_spec(coords, arr.config, proto)
+    config = arr.config if hasattr(arr, "config") else arr._config  # zarr 3.1.0 has it under the private name
+    spec = arr.metadata.get_chunk_spec(coords, config, proto)
     if block.shape != spec.shape:
         whole = np.full(spec.shape, spec.fill_value, block.dtype)
         whole[tuple(slice(0, k) for k in block.shape)] = block
