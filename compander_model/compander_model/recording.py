@@ -462,9 +462,11 @@ class EventLog:
     def _add(self, shafts: tuple[str, ...], row: np.ndarray, index: np.ndarray, fraction: np.ndarray) -> None:
         if shafts not in self._rows:
             rows = [self._shafts.setdefault(s, len(self._shafts)) for s in shafts]
+            if len(self._shafts) > np.iinfo(np.int16).max:
+                raise RecordingError(f"more than {np.iinfo(np.int16).max} keyphasor shafts")
             self._rows[shafts] = None if rows == list(range(len(shafts))) else np.array(rows, np.int64)
         lut = self._rows[shafts]
-        self._parts.append((row if lut is None else lut[row], index, fraction))
+        self._parts.append(((row if lut is None else lut[row]).astype(np.int16), index, fraction))  # 18 B an event
 
     def add(self, events) -> None:
         """Simulator KeyphasorEvents of one block (or a sequence of KeyphasorEvent)."""
@@ -487,9 +489,10 @@ class EventLog:
     def tracks(self, shafts, fs_hz: float) -> dict[str, KeyphasorTrack]:
         """{shaft: its events in the order they were added}, for each of ``shafts``."""
         parts = self._parts
-        row = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int64)
+        row = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int16)
         index = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.int64)
         fraction = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, np.float64)
+        self._parts = [(row, index, fraction)]  # the blocks' arrays freed before the split: twice the events at most
         out = {}
         for shaft in shafts:
             sel = row == self._shafts.get(shaft, -1)
