@@ -1,7 +1,8 @@
 """Dataset benchmarks (run by hand; `source tools/ros_env.sh` first). Both measured side by side in one run.
 
     python bench/bench_dataset.py memory [--duration 3600 --formats zarr,npz,dataset]  # peak RSS of one long run
-    python bench/bench_dataset.py throughput [--runs 8 --duration 60 --order loop,1,2]
+    python bench/bench_dataset.py throughput [--runs 8 --duration 60 --order loop,1,2] [--spec SPEC.toml]
+    python bench/bench_dataset.py bound  # the fastest any implementation could be on this machine
 
 memory: `/usr/bin/time -v compander-model simulate --duration 3600 --fs 25600 --dtype float32 --out RUN.zarr`
   (the run loop and writer every dataset worker uses), then the same to RUN.npz (streamed through per-channel spool
@@ -17,6 +18,16 @@ throughput: the same runs (default noise + process excitation, float32 to disk) 
   run's CPU per simulated second part by part (stepping, process excitation, measurement noise, Zarr) with the
   floor of each: the Gaussian draws alone, the driven stepper's two BLAS products alone (free response float64,
   in-chunk Toeplitz float32, block by block as a run does them), the same bytes written as plain files.
+  --spec runs a given spec file instead (e.g. specs/balanced_classification.toml: its own runs, durations and
+  noise; --runs and --duration are then ignored; no breakdown).
+
+bound: a lower bound on the CPU per simulated second of ANY implementation of the default noisy run on this machine,
+  from the work every exact run must do, each part at the best rate measured here: its Gaussian draws (process-noise
+  rank + noisy channels a sample) at the fastest generator importable (numpy's; Intel MKL's vectorised inverse-CDF
+  when `mkl_random` happens to be installed: it is no dependency of the project), the noise-driven recursion's
+  multiply-adds in the cheapest exact realisation we know (modal coordinates, trapezoidal noise factor) at this core's
+  float32 GEMM peak (1024^3 sgemm), the output bytes written uncompressed to the page cache. Everything else (mesh
+  excitation, ARMA filter, keyphasor, faults, compression, Python) counted as zero.
 """
 
 from __future__ import annotations
@@ -121,13 +132,13 @@ def throughput(args) -> None:
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_dataset_", dir=args.tmp))
     try:
-        text = spec_text(args.runs, args.duration)
+        text = Path(args.spec).read_text() if args.spec else spec_text(args.runs, args.duration)
         (tmp / "spec.toml").write_text(text)
         params = load_parameters()
         ptext = Path(params.path).read_text()
         spec = parse_spec(text)
         scenarios = check_all(spec, params)
-        sim_s = args.runs * args.duration
+        sim_s = sum(sc.duration_s for _, sc in scenarios)
         rows = []
         for k, what in enumerate(args.order.split(",")):
             out = tmp / f"out{k}"
@@ -136,7 +147,7 @@ def throughput(args) -> None:
             stats: dict = {}
             if what == "loop":
                 runs = [
-                    run_task(RunTask(i, cls, sc, str(out), "float32", spec.chunk_samples, ptext, "x"))["run"]
+                    run_task(RunTask(i, cls, sc, str(out), spec.dtype, spec.chunk_samples, ptext, "x"))["run"]
                     for i, (cls, sc) in enumerate(scenarios)
                 ]
                 name = "single-process loop"
@@ -150,8 +161,11 @@ def throughput(args) -> None:
             cpu = (_cpu_self() - c0) + (_cpu_children() - k0)
             rows.append((name, wall, cpu, sum(r["cpu_s"] for r in runs), stats, load0, os.getloadavg()[0]))
             shutil.rmtree(out, ignore_errors=True)
-        print(f"{args.runs} runs x {args.duration:g} s at 25.6 kHz, float32 to disk, noise {NOISE} + process")
-        print("excitation at the parameter file's levels, side by side in one run (nice -n 10 on a shared machine):")
+        if args.spec:
+            print(f"{args.spec}: {len(scenarios)} runs, {sim_s:g} simulated s, {spec.dtype} to disk, side by side:")
+        else:
+            print(f"{args.runs} runs x {args.duration:g} s at 25.6 kHz, float32 to disk, noise {NOISE} + process")
+            print("excitation at the parameter file's levels, side by side in one run:")
         print("  wall depends on the others' load; CPU = all processes (loop, or client + scheduler + nannies +")
         print("  workers, cluster start-up included); 'runs' = the CPU of the runs themselves (their processes)")
         loop_wall = next((w for n, w, *_ in rows if n.startswith("single")), None)
@@ -180,7 +194,8 @@ def throughput(args) -> None:
                 f"CPU (the work does not grow with the workers when this is ~1; the wall ratio reaches ~2 only on "
                 f"2 free cores)"
             )
-        breakdown(scenarios[0][1], params, tmp)
+        if not args.spec:  # the breakdown is of the default noisy run
+            breakdown(scenarios[0][1], params, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -261,9 +276,15 @@ def breakdown(sc, params, tmp: Path) -> None:
     rng = np.random.Generator(np.random.SFC64(1))
     draw_process = _best(lambda: rng.standard_normal((fs, rank), dtype=np.float32)) * 1e3
     noisy = sum(len(groups[g][0]) for g in ("probes", "speeds"))
-    draw_noise = _best(lambda: rng.standard_normal((noisy, fs), dtype=np.float32)) * 1e3
+    # the measurement noise block by block as a run draws it (one call of fs samples costs ~1.3x more here: its
+    # buffers leave the cache), into the generator's kept buffers, one (block, channels) draw per group
+    blocks = max(1, fs // sc.block_n)
+    per_s = 1e3 * fs / (blocks * sc.block_n)
+    bufs = [np.empty((sc.block_n, len(groups[g][0])), np.float32) for g in ("probes", "speeds")]
+    draw_noise = _best(lambda: [rng.standard_normal(dtype=np.float32, out=b) for _ in range(blocks) for b in bufs])
+    draw_noise *= per_s
     gen = NoiseGenerator(sc.noise, len(groups["probes"][0]), len(groups["speeds"][0]), seed=1)
-    measurement = _best(lambda: (gen.probe(fs), gen.speed(fs))) * 1e3
+    measurement = _best(lambda: [(gen.probe(sc.block_n), gen.speed(sc.block_n)) for _ in range(blocks)]) * per_s
     raw = sum(len(c) for c, _ in groups.values()) * fs * 4
     free_ms, toeplitz_ms = _products(driven._disc, fs, sc.block_n)
     raw_ms = _raw_write(keep.blocks, tmp) / dur * 1e3
@@ -274,7 +295,8 @@ def breakdown(sc, params, tmp: Path) -> None:
         ("process excitation", cost[cases[1][0]] - bare_cost, f"its draws alone: {rank} normals a sample, "
          f"{draw_process:.1f} ms; the in-chunk Toeplitz product alone (float32 BLAS) {toeplitz_ms:.1f} ms"),
         ("measurement noise", cost[cases[2][0]] - cost[cases[1][0]], f"the generator alone {measurement:.1f} ms, "
-         f"of which draws ({noisy} normals a sample) {draw_noise:.1f} ms, the rest its ARMA filter"),
+         f"of which draws ({noisy} normals a sample) {draw_noise:.1f} ms, the rest its ARMA filter; both block by "
+         f"block"),
         ("float32 Zarr writing", cost["+ float32 Zarr writing"], f"{raw / 1e6:.1f} MB a simulated s; the same "
          f"bytes as plain files, uncompressed, {raw_ms:.1f} ms; {per_run_ms:.1f} ms a run as such (a run of "
          f"{first_n / sc.fs_hz:g} s)"),
@@ -308,8 +330,11 @@ def _products(disc, fs: int, block_n: int) -> tuple[float, float]:
         for _ in range(blocks):
             flat @ toeplitz
 
+    from compander_model._blas import single_thread
+
     scale = 1e3 * fs / (blocks * chunks * disc.chunk)
-    return _best(free) * scale, _best(forced) * scale
+    with single_thread():  # as a run steps (Simulator.advance): threaded BLAS here is 10-20x slower under load
+        return _best(free) * scale, _best(forced) * scale
 
 
 def _raw_write(blocks, tmp: Path) -> float:
@@ -324,18 +349,81 @@ def _raw_write(blocks, tmp: Path) -> float:
     return _best(write)
 
 
+def bound(args) -> None:
+    from compander_model.params import load_parameters
+    from compander_model.recording import simulator_groups
+    from compander_model.scenario import make_simulator
+    from compander_model.spec import check_all, parse_spec
+
+    params = load_parameters()
+    sc = check_all(parse_spec(spec_text(1, 1.0)), params)[0][1]
+    sim = make_simulator(sc, params)
+    disc, (_, rank) = sim._discretization()
+    groups = simulator_groups(sim)
+    fs = int(sc.fs_hz)
+    noisy = sum(len(groups[g][0]) for g in ("probes", "speeds"))  # the channels with measurement noise
+    channels = sum(len(c) for c, _ in groups.values())
+    modes = disc._modal.lam_group.size if disc._modal is not None else disc.n_state // 2
+    lti_out = channels - len(groups["keyphasor_pulse"][0])
+    # per sample, in the cheapest exact realisation we know (modal, noise factor trapezoidal: mode i driven by the
+    # inputs j <= i only): the modes' increments (2 real MACs a complex-by-real product), their update (4 MACs
+    # each), each LTI output's noise-driven part from the modes' real and imaginary parts (2 MACs a mode)
+    factor = sum(min(i + 1, rank) for i in range(modes))  # non-zero complex entries of a (modes x rank) trapezoid
+    macs = 2 * factor + modes * 4 + lti_out * modes * 2
+    n_draws = (rank + noisy) * fs
+    rng = np.random.Generator(np.random.SFC64(1))
+    draws = {"numpy SFC64 float32 ziggurat": _best(lambda: rng.standard_normal(n_draws, dtype=np.float32), 7)}
+    try:
+        import mkl_random  # not a dependency: measured when present
+
+        st = mkl_random.MKLRandomState(1, brng="PHILOX4X32X10")
+        draws["Intel MKL Philox ICDF (mkl_random)"] = _best(lambda: st.standard_normal(n_draws, method="ICDF"), 7)
+    except ImportError:
+        pass
+    a = np.ones((1024, 1024), np.float32)
+    gflops = 2 * 1024**3 / _best(lambda: a @ a, 5) / 1e9
+    buf = np.ones(channels * fs, np.float32)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_bound_", dir=args.tmp))
+
+    def write():
+        with open(tmp / "x.bin", "wb") as fh:
+            fh.write(memoryview(buf))
+        (tmp / "x.bin").unlink()
+
+    try:
+        write_ms = _best(write, 7) * 1e3
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    step_ms = 2 * macs * fs / (gflops * 1e9) * 1e3
+    print(f"one simulated second at {fs} Hz, default noise + process excitation (load {os.getloadavg()[0]:.1f}):")
+    for name, s in draws.items():
+        print(f"  {n_draws / 1e6:.2f} M normals ({rank} process + {noisy} channels a sample), {name}: {s * 1e3:.2f} ms")
+    print(
+        f"  modal recursion ({modes} complex modes, {rank} inputs, {lti_out} outputs): {macs} MACs a sample at the "
+        f"float32 GEMM peak {gflops:.0f} GFLOP/s: {step_ms:.2f} ms"
+    )
+    print(f"  {buf.nbytes / 1e6:.1f} MB float32 written uncompressed ({channels} channels): {write_ms:.2f} ms")
+    best = min(draws.values()) * 1e3
+    total = best + step_ms + write_ms
+    print(
+        f"  bound: {total:.2f} ms CPU per simulated s a core -> at most {1e3 / total:.0f}x a core, "
+        f"{2e3 / total:.0f}x on 2 cores (400x needs <= 5.0 ms a core)"
+    )
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=("memory", "throughput"))
+    p.add_argument("what", choices=("memory", "throughput", "bound"))
     p.add_argument("--duration", type=float, default=None, help="s per run (memory 3600, throughput 10)")
     p.add_argument("--runs", type=int, default=8)
+    p.add_argument("--spec", default=None, help="throughput: run this spec file instead of --runs x --duration")
     p.add_argument("--order", default="loop,1,2", help="throughput: what to run, in order (loop, 1, 2)")
     p.add_argument("--tmp", default=os.environ.get("TMPDIR", "/tmp"))
     p.add_argument("--formats", default="zarr,npz,dataset", help="memory: which outputs, in order")
     args = p.parse_args()
     if args.duration is None:
         args.duration = 3600.0 if args.what == "memory" else 60.0
-    (memory if args.what == "memory" else throughput)(args)
+    {"memory": memory, "throughput": throughput, "bound": bound}[args.what](args)
 
 
 if __name__ == "__main__":
