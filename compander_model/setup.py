@@ -29,7 +29,7 @@ setup(
     extras_require={
         "fast": ["threadpoolctl"],
         "bag": ["mcap", "zstandard", "lz4", "pyyaml"],
-        "dataset": ["dask[distributed]>=2024.8", "zarr>=3.0", "pyarrow>=15", "tqdm"],
+        "dataset": ["dask[distributed]>=2024.8", "zarr>=3.1,<3.2", "pyarrow>=15", "tqdm"],
         "plot": ["matplotlib"],
     },
     zip_safe=False,

@@ -37,7 +37,7 @@ PY_REQUIREMENTS=(
   ros-jazzy-ament-cmake-gmock ros-jazzy-ament-cmake-gtest ros-jazzy-ament-cmake-pytest
   catkin-pkg empy lark
   # compander_model[dataset]: Dask distributed, Zarr v3, Parquet (pyarrow), progress bar
-  "dask[distributed]>=2024.8" "zarr>=3.0" "pyarrow>=15" tqdm
+  "dask[distributed]>=2024.8" "zarr>=3.1,<3.2" "pyarrow>=15" tqdm
 )
 ROS_PY_PACKAGES=(compander_model compander_sim_node)
 

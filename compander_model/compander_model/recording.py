@@ -22,6 +22,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -503,13 +504,25 @@ class EventLog:
 # ------------------------------------------------------------------------------------------ storage (Zarr v3)
 
 
-def _zarr():
+WRITER_ZARR = (3, 1)
+"""The zarr minor release series RunWriter is built and tested for (the extra pins it): it uses zarr's chunk and
+metadata internals, which tests/dataset/test_run_writer.py checks byte for byte against zarr's own writes. Reading a
+stored run needs any zarr >= 3."""
+
+
+def _zarr(writing: bool = False):
     try:
         import zarr
     except ImportError as exc:
         raise RecordingError(f"storing runs needs zarr >= 3 (pip install 'compander_model[dataset]'): {exc}") from None
-    if int(zarr.__version__.split(".")[0]) < 3:
+    version = tuple(int(p) for p in re.findall(r"\d+", zarr.__version__)[:2])
+    if version < (3,):
         raise RecordingError(f"storing runs needs zarr >= 3, found {zarr.__version__}")
+    if writing and version != WRITER_ZARR:
+        want = ".".join(map(str, WRITER_ZARR))
+        raise RecordingError(
+            f"writing runs needs zarr {want}.x (pip install 'compander_model[dataset]'), found {zarr.__version__}"
+        )
     return zarr
 
 
@@ -631,7 +644,7 @@ class RunWriter:
     ):
         if dtype not in DTYPES:
             raise RecordingError(f"dtype = {dtype!r} is not allowed; allowed: {', '.join(DTYPES)}")
-        _zarr()
+        _zarr(writing=True)
         self.url, self.fs_hz, self.n_total, self.first_index = url, fs_hz, int(n_total), int(first_index)
         self.chunk = max(1, min(int(chunk), self.n_total))
         self.dtype = np.dtype(dtype)

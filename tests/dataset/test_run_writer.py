@@ -211,3 +211,17 @@ def test_a_failed_write_leaves_no_write_under_way():
     with pytest.raises(OSError, match="disk full"):
         _sync(_complete(fails(), slow()))
     assert done == [True]
+
+
+@pytest.mark.parametrize("version", ["3.0.10", "3.2.0", "4.0.0a1"])
+def test_writer_refuses_a_zarr_it_is_not_built_for_and_reading_still_works(tmp_path, monkeypatch, version):
+    """RunWriter uses zarr 3.1's internals (byte-checked above): another series is refused with the series it needs;
+    reading a stored run only needs zarr >= 3."""
+    url = str(tmp_path / "r.zarr")
+    w = RunWriter(url, 100.0, {"probes": (("a",), ("m",))}, 4)
+    w.append({"probes": np.arange(4.0)[None, :]})
+    w.close([], [])
+    monkeypatch.setattr(zarr, "__version__", version)
+    with pytest.raises(RecordingError, match=r"writing runs needs zarr 3\.1\.x .*found " + version.replace(".", r"\.")):
+        RunWriter(str(tmp_path / "s.zarr"), 100.0, {"probes": (("a",), ("m",))}, 4)
+    assert read_run(url).groups["probes"].data[:].tolist() == [[0.0, 1.0, 2.0, 3.0]]
